@@ -1,0 +1,109 @@
+"""The ``fwflock`` command line. User mistakes print one line and exit with code 2."""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from fwflock.config import ConfigError, split_overrides
+
+FLY_CONTROLLERS = ("random", "zero")
+
+
+def _parse_set(items: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set expects KEY=VALUE (got {item!r})")
+        try:
+            out[key] = ast.literal_eval(raw)
+        except (ValueError, SyntaxError):
+            out[key] = raw
+    return out
+
+
+def _cmd_fly(args: argparse.Namespace) -> int:
+    import torch
+
+    from fwflock.eval.plots import plot_flight
+    from fwflock.eval.rollout import fly, random_controller, zero_controller
+    from fwflock.mdp.env import FlockEnv
+    from fwflock.sim.scenarios import join_schedule
+
+    if args.followers < 1:
+        raise ConfigError(f"--followers must be >= 1 (got {args.followers})")
+    if args.join < 0:
+        raise ConfigError(f"--join must be >= 0 (got {args.join})")
+    if args.steps < 1:
+        raise ConfigError(f"--steps must be >= 1 (got {args.steps})")
+    if args.join and not 1 <= args.join_at < args.steps:
+        raise ConfigError(f"--join-at must be in [1, {args.steps - 1}] (got {args.join_at})")
+    torch.manual_seed(args.seed)  # the only global seeding; the env owns its generator
+    n = args.followers + args.join
+    overrides = {"max_followers": n, "min_followers": 1, "max_steps": args.steps, "leader": args.leader}
+    overrides.update(_parse_set(args.set))
+    sim, scenario, reward = split_overrides(overrides)
+    env = FlockEnv(1, sim, scenario, reward, seed=args.seed)
+    controller = random_controller(env, args.seed) if args.controller == "random" else zero_controller
+    join = torch.tensor(join_schedule(args.followers, args.join, args.join_at))
+    flight = fly(env, controller, args.steps, join_step=join)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    fig = plot_flight(flight, out / "flight.png", reward, title=f"{args.controller} followers, {args.leader} leader")
+    flight.write_csv(out / "trajectory.csv")
+    config = {
+        "command": "fly",
+        "args": {k: v for k, v in vars(args).items() if k != "func"},
+        "sim": dataclasses.asdict(sim),
+        "scenario": dataclasses.asdict(scenario),
+        "reward": dataclasses.asdict(reward),
+    }
+    (out / "config.json").write_text(json.dumps(config, indent=2))
+    mean_r = float(flight.reward[flight.active[1:]].mean())
+    print(f"flew {args.steps} steps with {args.followers}+{args.join} followers ({args.controller} controller)")
+    print(f"mean reward per follower-step: {mean_r:.2f}; collisions: {int(flight.collided.sum())}")
+    print(f"figure: {fig}\ntrajectory: {out / 'trajectory.csv'}\nconfig: {out / 'config.json'}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="fwflock", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    fly = sub.add_parser("fly", help="fly one simulated flock and write a trajectory plot")
+    fly.add_argument("--followers", type=int, default=4, help="followers present from step 0")
+    fly.add_argument("--join", type=int, default=0, help="followers that join mid-flight")
+    fly.add_argument("--join-at", type=int, default=100, help="step at which the --join followers join")
+    fly.add_argument("--steps", type=int, default=200, help="decision steps (seconds) to fly")
+    fly.add_argument("--seed", type=int, default=0, help="random seed")
+    fly.add_argument("--leader", default="random", help="leader model (random, straight, schedule)")
+    fly.add_argument("--controller", choices=FLY_CONTROLLERS, default="random", help="follower controller")
+    fly.add_argument("--out", default="runs/fly", help="output folder")
+    fly.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override any SimConfig/ScenarioConfig/RewardConfig field, e.g. --set noise_xy=0",
+    )
+    fly.set_defaults(func=_cmd_fly)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as e:
+        print(f"fwflock: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,247 @@
+"""Every parameter of the simulator and the MDP, in one place.
+
+Values marked *Table I* come from the paper's Table I. Everything else is a modelling choice of
+ours, because the paper defers the kinematic model to earlier work (its refs. [14, 15]); each such
+field says so. All configs are frozen dataclasses validated in ``__post_init__``; a bad value raises
+:class:`ConfigError` naming the field and the accepted range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+ROLL_MODELS = ("first_order", "second_order")
+DTYPES = ("float32", "float64")
+
+
+class ConfigError(ValueError):
+    """A configuration value is outside its accepted range. The message is one line for users."""
+
+
+def _check(cond: bool, cls: str, field: str, rule: str, value: Any) -> None:
+    if not cond:
+        raise ConfigError(f"{cls}.{field} must be {rule} (got {value!r})")
+
+
+def _finite(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Fixed-wing kinematics (eq. 1) and the action-to-setpoint rules (eqs. 4-5)."""
+
+    g: float = 9.8
+    """Gravitational acceleration alpha_g [m/s^2]. *Table I*."""
+    dt: float = 1.0
+    """Decision step [s]: one action per UAV per step. Ours (the paper's tests count seconds as steps)."""
+    substeps: int = 10
+    """RK4 sub-steps per decision step. Ours."""
+    roll_model: str = "first_order"
+    """Roll response f_phi: 'first_order' lag, or 'second_order' (natural frequency + damping). Ours."""
+    tau_roll: float = 0.5
+    """Time constant tau_phi of the first-order roll response [s]. Ours."""
+    roll_omega: float = 3.0
+    """Natural frequency of the second-order roll response [rad/s]. Ours."""
+    roll_zeta: float = 0.8
+    """Damping ratio of the second-order roll response [-]. Ours."""
+    tau_speed: float = 1.0
+    """Time constant tau_v of the first-order airspeed response f_v [s]. Ours."""
+    noise_xy: float = 0.5
+    """Std of the position disturbances eta_x, eta_y [m/s], drawn once per decision step. Ours."""
+    noise_psi: float = math.radians(1.0)
+    """Std of the heading-rate disturbance eta_psi [rad/s], drawn once per decision step. Ours."""
+    leader_noise: bool = True
+    """Whether the leader is disturbed too (it flies the same stochastic model). Ours."""
+    roll_bound: float = math.pi / 6
+    """Roll-setpoint bound r_bd [rad], eq. (4). *Table I*."""
+    v_min: float = 12.0
+    """Minimum airspeed setpoint v_min [m/s], eq. (5). *Table I*."""
+    v_max: float = 18.0
+    """Maximum airspeed setpoint v_max [m/s], eq. (5). *Table I*."""
+    max_roll_action: float = math.pi / 18
+    """Roll action bound: a_r in [-max_roll_action, max_roll_action] [rad]. Sec. II-C-2."""
+    max_speed_action: float = 1.0
+    """Speed action bound: a_v in [-max_speed_action, max_speed_action] [m/s]. Sec. II-C-2."""
+    clip_actions: bool = True
+    """Clip actions into the action box before eqs. (4)-(5); if False, out-of-box actions raise."""
+    dtype: str = "float32"
+    """Floating-point type of every simulator tensor: 'float32' or 'float64'."""
+
+    def __post_init__(self) -> None:
+        c = "SimConfig"
+        for name in ("g", "dt", "tau_roll", "roll_omega", "roll_zeta", "tau_speed", "roll_bound"):
+            v = getattr(self, name)
+            _check(_finite(v) and v > 0, c, name, "a finite number > 0", v)
+        for name in ("noise_xy", "noise_psi"):
+            v = getattr(self, name)
+            _check(_finite(v) and v >= 0, c, name, "a finite number >= 0", v)
+        _check(isinstance(self.substeps, int) and self.substeps >= 1, c, "substeps", "an integer >= 1", self.substeps)
+        _check(self.roll_model in ROLL_MODELS, c, "roll_model", f"one of {ROLL_MODELS}", self.roll_model)
+        _check(self.dtype in DTYPES, c, "dtype", f"one of {DTYPES}", self.dtype)
+        _check(_finite(self.v_min) and self.v_min > 0, c, "v_min", "a finite number > 0", self.v_min)
+        _check(_finite(self.v_max) and self.v_max > self.v_min, c, "v_max", f"> v_min={self.v_min}", self.v_max)
+        _check(self.roll_bound < math.pi / 2, c, "roll_bound", "< pi/2", self.roll_bound)
+        for name in ("max_roll_action", "max_speed_action"):
+            v = getattr(self, name)
+            _check(_finite(v) and v > 0, c, name, "a finite number > 0", v)
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """Squad size, initial states and episode length. Sec. IV-A, plus our choices."""
+
+    min_followers: int = 3
+    """Fewest followers n drawn per episode. Sec. IV-A (n drawn from 3..10)."""
+    max_followers: int = 10
+    """Most followers n drawn per episode; also the number of follower slots N. Sec. IV-A."""
+    max_steps: int = 60
+    """Decision steps per episode N_s (60 in training, 180 in the paper's tests). Sec. IV-A."""
+    leader: str = "random"
+    """Leader model, a key of ``fwflock.sim.LEADERS``; 'random' draws uniform actions as in the paper."""
+    init_radius_min: float = 100.0
+    """Followers start at a distance from the leader drawn uniformly from [min, max] [m]. Ours."""
+    init_radius_max: float = 150.0
+    """See ``init_radius_min`` [m]. Ours."""
+    init_heading_spread: float = math.pi / 6
+    """Follower headings start uniform within +-this of the leader's heading [rad]. Ours."""
+    init_min_separation: float = 20.0
+    """Minimum pairwise distance between followers at spawn [m] (best effort if crowded). Ours."""
+    init_speed_min: float = 12.0
+    """Initial airspeeds (leader and followers) are uniform in [min, max] [m/s]. Ours."""
+    init_speed_max: float = 18.0
+    """See ``init_speed_min`` [m/s]. Ours."""
+    spawn_candidates: int = 32
+    """Candidate positions tried per follower when enforcing the spawn separation. Ours."""
+
+    def __post_init__(self) -> None:
+        c = "ScenarioConfig"
+        _check(
+            isinstance(self.min_followers, int) and self.min_followers >= 1,
+            c,
+            "min_followers",
+            "an integer >= 1",
+            self.min_followers,
+        )
+        _check(
+            isinstance(self.max_followers, int) and self.max_followers >= self.min_followers,
+            c,
+            "max_followers",
+            f"an integer >= min_followers={self.min_followers}",
+            self.max_followers,
+        )
+        _check(
+            isinstance(self.max_steps, int) and self.max_steps >= 1, c, "max_steps", "an integer >= 1", self.max_steps
+        )
+        _check(isinstance(self.leader, str) and self.leader != "", c, "leader", "a leader name", self.leader)
+        _check(
+            _finite(self.init_radius_min) and self.init_radius_min >= 0,
+            c,
+            "init_radius_min",
+            "a finite number >= 0",
+            self.init_radius_min,
+        )
+        _check(
+            _finite(self.init_radius_max) and self.init_radius_max >= self.init_radius_min,
+            c,
+            "init_radius_max",
+            f">= init_radius_min={self.init_radius_min}",
+            self.init_radius_max,
+        )
+        _check(
+            _finite(self.init_heading_spread) and 0 <= self.init_heading_spread <= math.pi,
+            c,
+            "init_heading_spread",
+            "in [0, pi]",
+            self.init_heading_spread,
+        )
+        _check(
+            _finite(self.init_min_separation) and self.init_min_separation >= 0,
+            c,
+            "init_min_separation",
+            "a finite number >= 0",
+            self.init_min_separation,
+        )
+        _check(
+            _finite(self.init_speed_min) and self.init_speed_min > 0,
+            c,
+            "init_speed_min",
+            "a finite number > 0",
+            self.init_speed_min,
+        )
+        _check(
+            _finite(self.init_speed_max) and self.init_speed_max >= self.init_speed_min,
+            c,
+            "init_speed_max",
+            f">= init_speed_min={self.init_speed_min}",
+            self.init_speed_max,
+        )
+        _check(
+            isinstance(self.spawn_candidates, int) and self.spawn_candidates >= 1,
+            c,
+            "spawn_candidates",
+            "an integer >= 1",
+            self.spawn_candidates,
+        )
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward of eqs. (6)-(8) and the collision metric. Values from Table I and Sec. IV-B."""
+
+    d1: float = 40.0
+    """Inner radius of the desired annulus d_1 [m]; also the collision-penalty radius, eq. (7). *Table I*."""
+    d2: float = 65.0
+    """Outer radius of the desired annulus d_2 [m]. *Table I*."""
+    omega: float = 0.05
+    """Tuning parameter omega of eq. (6) [1/m]. *Table I*."""
+    m: float = 2.0
+    """Tuning parameter m of eqs. (6)-(7) [-]. *Table I*."""
+    collision_distance: float = 2.0
+    """Two followers closer than this have collided, for the collision-rate metric [m]. Sec. IV-B."""
+
+    def __post_init__(self) -> None:
+        c = "RewardConfig"
+        _check(_finite(self.d1) and self.d1 > 0, c, "d1", "a finite number > 0", self.d1)
+        _check(_finite(self.d2) and self.d2 > self.d1, c, "d2", f"> d1={self.d1}", self.d2)
+        _check(_finite(self.omega) and self.omega >= 0, c, "omega", "a finite number >= 0", self.omega)
+        _check(_finite(self.m) and self.m > 0, c, "m", "a finite number > 0", self.m)
+        _check(
+            _finite(self.collision_distance) and self.collision_distance > 0,
+            c,
+            "collision_distance",
+            "a finite number > 0",
+            self.collision_distance,
+        )
+
+
+ENV_CONFIGS = (SimConfig, ScenarioConfig, RewardConfig)
+
+
+def split_overrides(
+    overrides: dict[str, Any],
+    sim: SimConfig | None = None,
+    scenario: ScenarioConfig | None = None,
+    reward: RewardConfig | None = None,
+) -> tuple[SimConfig, ScenarioConfig, RewardConfig]:
+    """Apply flat ``field=value`` overrides to the three environment configs.
+
+    Each key must name a field of exactly one of SimConfig, ScenarioConfig or RewardConfig.
+
+    Raises:
+        ConfigError: on an unknown field or a value out of range.
+    """
+    base = [sim or SimConfig(), scenario or ScenarioConfig(), reward or RewardConfig()]
+    fields = [{f.name for f in dataclasses.fields(cfg)} for cfg in base]
+    buckets: list[dict[str, Any]] = [{}, {}, {}]
+    for key, value in overrides.items():
+        owners = [i for i, names in enumerate(fields) if key in names]
+        if not owners:
+            known = sorted(set().union(*fields))
+            raise ConfigError(f"unknown environment setting {key!r}; known settings: {', '.join(known)}")
+        buckets[owners[0]][key] = value
+    out = [dataclasses.replace(cfg, **kw) if kw else cfg for cfg, kw in zip(base, buckets)]
+    return out[0], out[1], out[2]

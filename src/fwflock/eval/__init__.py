@@ -1,0 +1,1 @@
+"""Evaluation layer: rollouts, metrics and figures."""

@@ -1,0 +1,317 @@
+"""B independent flocks, each with one leader and up to N follower slots, stepped in lockstep.
+
+Tensors (batch first):
+
+- ``state``     ``[B, 1+N, 6]``  UAV states; index 0 is the leader, 1..N the follower slots.
+- ``setpoint``  ``[B, 1+N, 2]``  setpoints (phi_d, v_d) flown during the last decision step.
+- ``active``    ``[B, N]`` bool  which follower slots are in the squad now.
+- ``join_step`` / ``leave_step`` ``[B, N]`` long: a slot is active while
+  ``join_step <= t < leave_step``; :data:`NEVER` means "not scheduled".
+- ``t``         ``[B]`` long     decision steps since the flock's reset.
+
+Followers that join mid-episode are spawned at the moment they join, from the same distribution
+as the initial followers (:func:`spawn_followers`), so a flock of different n can share a batch
+with flocks of any other n.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from fwflock.config import ConfigError, ScenarioConfig, SimConfig
+from fwflock.sim.kinematics import (
+    PHI,
+    PSI,
+    STATE_DIM,
+    FixedWingKinematics,
+    V,
+    X,
+    Y,
+    action_to_setpoint,
+    component_major,
+)
+from fwflock.sim.leaders import Leader, make_leader
+
+NEVER = 2**62  # a step no episode reaches: "never joins" / "never leaves"
+
+
+class Membership(NamedTuple):
+    """Squad changes made by one :meth:`Flock.step`, each ``[B, N]`` bool."""
+
+    acted: Tensor
+    """Slots that were active during the step (they chose the actions that were applied)."""
+    joined: Tensor
+    """Slots that became active at the end of the step (freshly spawned)."""
+    left: Tensor
+    """Slots that stopped being active at the end of the step."""
+
+
+def spawn_followers(
+    leader: Tensor,
+    followers: Tensor,
+    placed: Tensor,
+    which: Tensor,
+    cfg: ScenarioConfig,
+    generator: torch.Generator,
+) -> Tensor:
+    """Draw initial states for the follower slots in ``which``, around the leader.
+
+    The distribution (ours; the paper only says "initialized randomly"): distance to the leader
+    uniform in [init_radius_min, init_radius_max], bearing uniform on the circle, heading within
+    +-init_heading_spread of the leader's, wings level, airspeed uniform in
+    [init_speed_min, init_speed_max]. Each new follower tries ``spawn_candidates`` positions and
+    takes the first at least ``init_min_separation`` from every follower already placed, or the
+    farthest one when none is.
+
+    Args:
+        leader: ``[B, 6]`` leader states.
+        followers: ``[B, N, 6]`` current follower states.
+        placed: ``[B, N]`` bool, followers already in the sky that new ones must keep clear of.
+        which: ``[B, N]`` bool, slots to spawn.
+        cfg: scenario config.
+        generator: the flock's random generator.
+
+    Returns:
+        ``[B, N, 6]`` follower states with the ``which`` slots replaced.
+    """
+    b, n, _ = followers.shape
+    dev, dt = followers.device, followers.dtype
+    k = cfg.spawn_candidates
+    out = followers.clone()
+    placed = placed.clone()
+    pos = out[..., X : Y + 1]  # [B, N, 2] view of out
+    # Slots are placed one after another because each must keep clear of those placed before it;
+    # the loop runs over at most N slots at reset or join time, never in the per-step hot path.
+    for i in range(n):
+        u = torch.rand(b, k, 2, generator=generator, device=dev, dtype=dt)
+        r = cfg.init_radius_min + (cfg.init_radius_max - cfg.init_radius_min) * u[..., 0]
+        bearing = (2.0 * u[..., 1] - 1.0) * math.pi
+        cand = leader[:, None, X : Y + 1] + torch.stack((r * torch.cos(bearing), r * torch.sin(bearing)), -1)
+        gap = torch.linalg.vector_norm(cand[:, :, None, :] - pos[:, None, :, :], dim=-1)  # [B, K, N]
+        gap = gap.masked_fill(~placed[:, None, :], math.inf).amin(-1)  # [B, K]
+        ok = gap >= cfg.init_min_separation
+        first_ok = torch.where(ok.any(-1), ok.to(torch.int8).argmax(-1), gap.argmax(-1))  # [B]
+        chosen = cand[torch.arange(b, device=dev), first_ok]  # [B, 2]
+        extra = torch.rand(b, 2, generator=generator, device=dev, dtype=dt)
+        new = torch.zeros(b, STATE_DIM, device=dev, dtype=dt)
+        new[:, X : Y + 1] = chosen
+        new[:, PSI] = leader[:, PSI] + (2.0 * extra[:, 0] - 1.0) * cfg.init_heading_spread
+        new[:, PSI] = torch.remainder(new[:, PSI] + math.pi, 2 * math.pi) - math.pi
+        new[:, V] = cfg.init_speed_min + (cfg.init_speed_max - cfg.init_speed_min) * extra[:, 1]
+        out[:, i] = torch.where(which[:, i, None], new, out[:, i])
+        placed[:, i] |= which[:, i]
+    return out
+
+
+class Flock:
+    """The batched flock simulator: kinematics, leader, and squad membership. No MDP here.
+
+    Args:
+        batch_size: B, the number of independent flocks.
+        sim: kinematics config.
+        scenario: squad size, initial states, leader name.
+        leader: a :class:`Leader` instance; default ``make_leader(scenario.leader)``.
+        device: torch device for every tensor.
+        seed: seed of the flock's own generator; None draws one from the OS.
+        compile: ``torch.compile`` the RK4 step (faster for large B; costs a one-off compile).
+    """
+
+    def __init__(
+        self,
+        batch_size: int,
+        sim: SimConfig | None = None,
+        scenario: ScenarioConfig | None = None,
+        leader: Leader | None = None,
+        device: str | torch.device = "cpu",
+        seed: int | None = None,
+        compile: bool = False,
+    ) -> None:
+        if not isinstance(batch_size, int) or batch_size < 1:
+            raise ConfigError(f"batch_size must be an integer >= 1 (got {batch_size!r})")
+        self.sim_cfg = sim or SimConfig()
+        self.scenario_cfg = scenario or ScenarioConfig()
+        self.batch_size = batch_size
+        self.n_slots = self.scenario_cfg.max_followers
+        self.device = torch.device(device)
+        self.dtype = getattr(torch, self.sim_cfg.dtype)
+        self.generator = torch.Generator(device=self.device)
+        self.seed(seed)
+        self.kinematics = FixedWingKinematics(self.sim_cfg)
+        self._integrate = torch.compile(self.kinematics.step, dynamic=False) if compile else self.kinematics.step
+        self.leader = leader if leader is not None else make_leader(self.scenario_cfg.leader)
+        self.action_high = torch.tensor(
+            [self.sim_cfg.max_roll_action, self.sim_cfg.max_speed_action], device=self.device, dtype=self.dtype
+        )
+        sigma = [self.sim_cfg.noise_xy, self.sim_cfg.noise_xy, self.sim_cfg.noise_psi]
+        self._sigma = torch.tensor(sigma, device=self.device, dtype=self.dtype)
+        self._sigma = self._sigma.expand(1 + self.n_slots, 3).clone()  # [1+N, 3]
+        if not self.sim_cfg.leader_noise:
+            self._sigma[0] = 0.0
+        b, n = batch_size, self.n_slots
+        self.state = torch.zeros(b, 1 + n, STATE_DIM, device=self.device, dtype=self.dtype)
+        self.setpoint = torch.zeros(b, 1 + n, 2, device=self.device, dtype=self.dtype)
+        self.t = torch.zeros(b, dtype=torch.long, device=self.device)
+        self.join_step = torch.full((b, n), NEVER, dtype=torch.long, device=self.device)
+        self.leave_step = torch.full((b, n), NEVER, dtype=torch.long, device=self.device)
+        self.active = torch.zeros(b, n, dtype=torch.bool, device=self.device)
+
+    # --- views -------------------------------------------------------------------------------
+    @property
+    def leader_state(self) -> Tensor:
+        """``[B, 6]`` leader states."""
+        return self.state[:, 0]
+
+    @property
+    def follower_state(self) -> Tensor:
+        """``[B, N, 6]`` follower states (inactive slots hold stale but finite values)."""
+        return self.state[:, 1:]
+
+    @property
+    def leader_setpoint(self) -> Tensor:
+        """``[B, 2]`` the leader's current setpoints (phi_d^l, v_d^l)."""
+        return self.setpoint[:, 0]
+
+    @property
+    def n_active(self) -> Tensor:
+        """``[B]`` number of active followers per flock."""
+        return self.active.sum(-1)
+
+    def seed(self, seed: int | None) -> None:
+        """Reseed the flock's generator (None: from the OS)."""
+        if seed is None:
+            self.generator.seed()
+        else:
+            self.generator.manual_seed(int(seed))
+
+    # --- episode control ---------------------------------------------------------------------
+    def _membership(self) -> Tensor:
+        return (self.t[:, None] >= self.join_step) & (self.t[:, None] < self.leave_step)
+
+    def reset(
+        self,
+        mask: Tensor | None = None,
+        n_followers: int | Tensor | None = None,
+        join_step: Tensor | None = None,
+        leave_step: Tensor | None = None,
+    ) -> None:
+        """Start new episodes in the flocks selected by ``mask`` (``[B]`` bool; None: all).
+
+        Args:
+            mask: which flocks to reset.
+            n_followers: followers active from step 0, an int or ``[B]``; None draws n uniformly
+                from [min_followers, max_followers] per flock (Sec. IV-A). Ignored when
+                ``join_step`` is given.
+            join_step: ``[B, N]`` or ``[N]`` step at which each slot joins (NEVER: unused slot).
+            leave_step: ``[B, N]`` or ``[N]`` step at which each slot leaves (default NEVER).
+        """
+        b, n, dev = self.batch_size, self.n_slots, self.device
+        sc = self.scenario_cfg
+        mask = torch.ones(b, dtype=torch.bool, device=dev) if mask is None else mask.to(dev, torch.bool)
+        if join_step is None:
+            if n_followers is None:
+                lo, hi = sc.min_followers, sc.max_followers
+                nf = torch.randint(lo, hi + 1, (b,), generator=self.generator, device=dev)
+            else:
+                nf = torch.as_tensor(n_followers, device=dev).expand(b)
+                if bool(((nf < 1) | (nf > n)).any()):
+                    raise ConfigError(f"n_followers must be in [1, {n}] (max_followers) (got {nf.tolist()})")
+            slots = torch.arange(n, device=dev)
+            join = torch.where(slots < nf[:, None], 0, NEVER)
+        else:
+            join = torch.as_tensor(join_step, dtype=torch.long, device=dev).expand(b, n)
+            if bool((join < 0).any()):
+                raise ConfigError("join_step must be >= 0 for every slot")
+        leave = torch.full((b, n), NEVER, dtype=torch.long, device=dev)
+        if leave_step is not None:
+            leave = torch.as_tensor(leave_step, dtype=torch.long, device=dev).expand(b, n)
+            if bool(((leave <= join) & (join < NEVER)).any()):
+                raise ConfigError("leave_step must be > join_step for every used slot")
+        m2 = mask[:, None]
+        self.join_step = torch.where(m2, join, self.join_step)
+        self.leave_step = torch.where(m2, leave, self.leave_step)
+        self.t = torch.where(mask, 0, self.t)
+
+        # Leader: at the origin, random heading, wings level, random airspeed (ours).
+        u = torch.rand(b, 2, generator=self.generator, device=dev, dtype=self.dtype)
+        lead = torch.zeros(b, STATE_DIM, device=dev, dtype=self.dtype)
+        lead[:, PSI] = (2.0 * u[:, 0] - 1.0) * math.pi
+        lead[:, V] = sc.init_speed_min + (sc.init_speed_max - sc.init_speed_min) * u[:, 1]
+        fol = spawn_followers(
+            lead,
+            self.follower_state,
+            torch.zeros(b, n, dtype=torch.bool, device=dev),
+            torch.ones(b, n, dtype=torch.bool, device=dev),
+            sc,
+            self.generator,
+        )
+        new_state = torch.cat((lead[:, None], fol), dim=1)
+        new_sp = new_state[..., [PHI, V]]  # hold the current roll and airspeed until told otherwise
+        self.state = component_major(torch.where(mask[:, None, None], new_state, self.state))
+        self.setpoint = component_major(torch.where(mask[:, None, None], new_sp, self.setpoint))
+        self.active = self._membership()
+        self.leader.reset(self, mask)
+
+    # --- dynamics ----------------------------------------------------------------------------
+    def check_actions(self, actions: Tensor) -> Tensor:
+        """Validate follower actions ``[B, N, 2]`` and clip them into the action box.
+
+        Entries of inactive slots are ignored (they may hold anything, NaN included).
+
+        Raises:
+            ValueError: wrong shape, a non-finite action of an active follower, or (with
+                ``clip_actions=False``) an action outside the box.
+        """
+        b, n = self.batch_size, self.n_slots
+        if tuple(actions.shape) != (b, n, 2):
+            raise ValueError(f"actions must have shape [B, N, 2] = [{b}, {n}, 2] (got {list(actions.shape)})")
+        actions = actions.to(self.device, self.dtype)
+        bad = ~torch.isfinite(actions).all(-1) & self.active
+        if bool(bad.any()):
+            fb, fi = (int(v) for v in bad.nonzero()[0])
+            raise ValueError(f"actions must be finite; flock {fb}, follower slot {fi} got {actions[fb, fi].tolist()}")
+        actions = torch.where(self.active[..., None], actions, 0.0)
+        if self.sim_cfg.clip_actions:
+            return torch.maximum(torch.minimum(actions, self.action_high), -self.action_high)
+        if bool((actions.abs() > self.action_high).any()):
+            hi = self.action_high.tolist()
+            raise ValueError(
+                f"actions must lie in [-{hi[0]:.4f}, {hi[0]:.4f}] x [-{hi[1]}, {hi[1]}] (clip_actions=False)"
+            )
+        return actions
+
+    def step(self, actions: Tensor) -> Membership:
+        """Apply follower actions (eqs. 4-5), fly one decision step (eq. 1), update the squad.
+
+        Args:
+            actions: ``[B, N, 2]`` follower actions (a_r, a_v); inactive slots are ignored.
+
+        Returns:
+            The squad changes made at the end of the step.
+        """
+        actions = self.check_actions(actions)
+        sp_f = action_to_setpoint(self.follower_state, actions, self.sim_cfg)  # [B, N, 2]
+        sp_f = torch.where(self.active[..., None], sp_f, self.setpoint[:, 1:])
+        sp_l = self.leader.setpoints(self)  # [B, 2]
+        self.setpoint = component_major(torch.cat((sp_l[:, None], sp_f), dim=1))
+        eta = (
+            torch.randn(
+                (3, *self.state.shape[:-1]), generator=self.generator, device=self.device, dtype=self.dtype
+            ).movedim(0, -1)
+            * self._sigma
+        )  # [B, 1+N, 3], component-major, drawn once per decision step
+        self.state = self._integrate(self.state, self.setpoint, eta)
+        self.t = self.t + 1
+        acted = self.active
+        self.active = self._membership()
+        joined = self.active & ~acted
+        if bool(joined.any()):
+            fol = spawn_followers(
+                self.leader_state, self.follower_state, acted & self.active, joined, self.scenario_cfg, self.generator
+            )
+            self.state = component_major(torch.cat((self.state[:, :1], fol), dim=1))
+            self.setpoint[:, 1:] = torch.where(joined[..., None], fol[..., [PHI, V]], self.setpoint[:, 1:])
+        return Membership(acted=acted, joined=joined, left=acted & ~self.active)

@@ -1,0 +1,162 @@
+"""Stochastic fixed-wing kinematics, eq. (1), and the action-to-setpoint rules, eqs. (4)-(5).
+
+The state of one UAV is xi = (x, y, psi, phi, v) (paper, Sec. II-B). We carry one more column, the
+roll rate p, which only the optional second-order roll response uses (it stays 0 otherwise), so
+every state tensor is ``[..., 6]`` with columns :data:`X`, :data:`Y`, :data:`PSI`, :data:`PHI`,
+:data:`V`, :data:`P`. Setpoints are ``[..., 2]``: (phi_d, v_d). Disturbances are ``[..., 3]``:
+(eta_x, eta_y, eta_psi), held constant over one decision step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from fwflock.config import SimConfig
+
+X, Y, PSI, PHI, V, P = range(6)
+STATE_DIM = 6
+XI_DIM = 5  # the paper's (x, y, psi, phi, v)
+
+
+def wrap_angle(a: Tensor) -> Tensor:
+    """Wrap angles to [-pi, pi)."""
+    return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
+
+
+def component_major(t: Tensor) -> Tensor:
+    """The same ``[..., F]`` tensor, stored so that each feature column is contiguous.
+
+    Shape and values are unchanged (it is a permuted view of ``[F, ...]`` storage). Elementwise
+    ops on whole columns then read contiguous memory, and torch.compile can vectorize them.
+    """
+    return t.movedim(-1, 0).contiguous().movedim(0, -1)
+
+
+def action_to_setpoint(state: Tensor, action: Tensor, cfg: SimConfig) -> Tensor:
+    """Turn actions into setpoints, eqs. (4)-(5).
+
+    Args:
+        state: ``[..., 6]`` current states (only phi and v are read).
+        action: ``[..., 2]`` actions (a_r [rad], a_v [m/s]), already inside the action box.
+        cfg: simulator config (r_bd, v_min, v_max).
+
+    Returns:
+        ``[..., 2]`` setpoints (phi_d, v_d).
+    """
+    phi_d = (state[..., PHI] + action[..., 0]).clamp(-cfg.roll_bound, cfg.roll_bound)  # eq. (4)
+    v_d = (state[..., V] + action[..., 1]).clamp(cfg.v_min, cfg.v_max)  # eq. (5)
+    return torch.stack((phi_d, v_d), dim=-1)
+
+
+def action_bounds(cfg: SimConfig) -> tuple[float, float]:
+    """Half-widths of the action box (a_r, a_v), Sec. II-C-2."""
+    return cfg.max_roll_action, cfg.max_speed_action
+
+
+class FixedWingKinematics:
+    """Eq. (1): planar fixed-wing kinematics with autopilot lags and Gaussian disturbances.
+
+    ``dx/dt = v cos(psi) + eta_x``, ``dy/dt = v sin(psi) + eta_y``,
+    ``dpsi/dt = -(g / v) tan(phi) + eta_psi``, ``dphi/dt = f_phi(phi, phi_d)``,
+    ``dv/dt = f_v(v, v_d)``.
+
+    f_v is a first-order lag with time constant tau_v. f_phi is a first-order lag with tau_phi, or,
+    with ``roll_model='second_order'``, ``d2phi/dt2 = w^2 (phi_d - phi) - 2 zeta w dphi/dt``. The
+    paper defers these responses to its refs. [14, 15]; the forms and constants are ours
+    (:class:`~fwflock.config.SimConfig`).
+
+    One decision step of ``cfg.dt`` seconds is integrated with ``cfg.substeps`` classical RK4
+    steps; setpoints and disturbances are held over the step. Headings leave wrapped to [-pi, pi).
+    """
+
+    def __init__(self, cfg: SimConfig) -> None:
+        self.cfg = cfg
+        self.h = cfg.dt / cfg.substeps  # seconds per RK4 sub-step
+        self.second_order = cfg.roll_model == "second_order"
+
+    @staticmethod
+    def _lag_stages(z: float) -> tuple[float, float, float, float]:
+        """RK4 on the first-order lag e' = -e / tau, in closed form (z = h / tau).
+
+        Returns the factors c2, c3, c4, c_next with e_stage = c * e. They are exactly the stage
+        values and the update of classical RK4 for this linear ODE, so the lag rows of eq. (1) are
+        integrated by the same RK4 as the rest, with a few ops instead of a dozen.
+        """
+        c2 = 1.0 - z / 2
+        c3 = 1.0 - z / 2 * c2
+        c4 = 1.0 - z * c3
+        c_next = 1.0 - z / 6 * (1.0 + 2 * c2 + 2 * c3 + c4)  # = 1 - z + z^2/2 - z^3/6 + z^4/24
+        return c2, c3, c4, c_next
+
+    def step(self, state: Tensor, setpoint: Tensor, eta: Tensor) -> Tensor:
+        """Advance one decision step.
+
+        Args:
+            state: ``[..., 6]`` states.
+            setpoint: ``[..., 2]`` (phi_d, v_d), held over the step.
+            eta: ``[..., 3]`` disturbances (eta_x, eta_y, eta_psi), held over the step.
+
+        Returns:
+            ``[..., 6]`` new states, headings wrapped to [-pi, pi), stored component-major (see
+            :func:`component_major`).
+        """
+        cfg, h = self.cfg, self.h
+        # Contiguous per-component tensors: elementwise ops on strided column views are several
+        # times slower on CPU.
+        x, y, psi, phi, v, p = state.movedim(-1, 0).contiguous().unbind(0)
+        phi_d, v_d = setpoint.movedim(-1, 0).contiguous().unbind(0)
+        eta_x, eta_y, eta_psi = eta.movedim(-1, 0).contiguous().unbind(0)
+        cv = self._lag_stages(h / cfg.tau_speed)
+        cr = self._lag_stages(h / cfg.tau_roll)
+        # A fixed loop over sub-steps, not over UAVs: every op is batched over [...].
+        for _ in range(cfg.substeps):
+            ev = v - v_d  # f_v: dv/dt = (v_d - v) / tau_v, eq. (1) row 5
+            vs = (v, v_d + cv[0] * ev, v_d + cv[1] * ev, v_d + cv[2] * ev)  # v at the 4 RK4 stages
+            if self.second_order:
+                phis, p_next, phi_next = self._roll_second_order(phi, p, phi_d)
+            else:
+                er = phi - phi_d  # f_phi: dphi/dt = (phi_d - phi) / tau_phi, eq. (1) row 4
+                phis = (phi, phi_d + cr[0] * er, phi_d + cr[1] * er, phi_d + cr[2] * er)
+                phi_next, p_next = phi_d + cr[3] * er, p
+            acc_x = acc_y = acc_psi = None
+            psi_s = psi
+            for s, w in enumerate((1.0, 2.0, 2.0, 1.0)):  # the four RK4 stages
+                kx = torch.addcmul(eta_x, vs[s], torch.cos(psi_s))  # eq. (1) row 1: v cos(psi) + eta_x
+                ky = torch.addcmul(eta_y, vs[s], torch.sin(psi_s))  # eq. (1) row 2: v sin(psi) + eta_y
+                kpsi = torch.addcdiv(eta_psi, torch.tan(phis[s]), vs[s], value=-cfg.g)  # row 3: -(g/v) tan(phi) + eta
+                if acc_x is None:
+                    acc_x, acc_y, acc_psi = kx, ky, kpsi
+                else:
+                    acc_x = acc_x.add(kx, alpha=w)
+                    acc_y = acc_y.add(ky, alpha=w)
+                    acc_psi = acc_psi.add(kpsi, alpha=w)
+                if s < 3:
+                    psi_s = psi.add(kpsi, alpha=h if s == 2 else h / 2)
+            x = x.add(acc_x, alpha=h / 6)
+            y = y.add(acc_y, alpha=h / 6)
+            psi = psi.add(acc_psi, alpha=h / 6)
+            phi, p = phi_next, p_next
+            v = v_d + cv[3] * ev
+        return torch.stack((x, y, wrap_angle(psi), phi, v, p), dim=0).movedim(0, -1)
+
+    def _roll_second_order(self, phi: Tensor, p: Tensor, phi_d: Tensor) -> tuple[tuple[Tensor, ...], Tensor, Tensor]:
+        """Generic RK4 stages of the second-order roll response (phi, p); returns (phi stages, p', phi')."""
+        cfg, h = self.cfg, self.h
+        w2, c = cfg.roll_omega**2, 2 * cfg.roll_zeta * cfg.roll_omega
+
+        def rate(ph: Tensor, pp: Tensor) -> tuple[Tensor, Tensor]:
+            return pp, w2 * (phi_d - ph) - c * pp  # eq. (1) row 4, second-order f_phi
+
+        k1 = rate(phi, p)
+        s2 = (phi + h / 2 * k1[0], p + h / 2 * k1[1])
+        k2 = rate(*s2)
+        s3 = (phi + h / 2 * k2[0], p + h / 2 * k2[1])
+        k3 = rate(*s3)
+        s4 = (phi + h * k3[0], p + h * k3[1])
+        k4 = rate(*s4)
+        phi_next = phi + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+        p_next = p + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        return (phi, s2[0], s3[0], s4[0]), p_next, phi_next
