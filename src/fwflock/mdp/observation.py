@@ -14,7 +14,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from fwflock.sim.kinematics import PHI, PSI, V, X, Y, wrap_angle
+from fwflock.sim.kinematics import PHI, PSI, V, X, Y, stack_features, wrap_angle
 
 S_E_DIM = 9
 S_O_DIM = 5
@@ -45,11 +45,6 @@ def others_index(n: int, device: torch.device | str = "cpu") -> Tensor:
     return _others_index(n, str(torch.device(device)))
 
 
-@lru_cache(maxsize=64)
-def _after_ego(n: int, device: str) -> Tensor:
-    return others_index(n, device) > torch.arange(n - 1, device=device)  # [N, N-1]: row k is slot k+1
-
-
 def select_others(t: Tensor) -> Tensor:
     """``[B, N]`` -> ``[B, N, N-1]``: for each ego i, the values of every other slot, in slot order.
 
@@ -57,7 +52,8 @@ def select_others(t: Tensor) -> Tensor:
     that it needs no gather (faster in eager mode, and vectorizable by torch.compile).
     """
     n = t.shape[1]
-    after = _after_ego(n, str(t.device))
+    k, i = torch.arange(n - 1, device=t.device), torch.arange(n, device=t.device)
+    after = k[None, :] >= i[:, None]  # [N, N-1]: row k of ego i is slot k+1 (past the ego) or slot k
     return torch.where(after, t[:, None, 1:], t[:, None, : n - 1])
 
 
@@ -73,41 +69,38 @@ def observe(leader: Tensor, leader_setpoint: Tensor, followers: Tensor, active: 
     Returns:
         The padded :class:`Observation`.
     """
-    # Contiguous components: elementwise ops on strided column views are slow on CPU.
-    fx, fy, fpsi, fphi, fv = followers[..., :5].movedim(-1, 0).contiguous().unbind(0)  # each [B, N]
+    fx, fy, fpsi, fphi, fv = followers[..., :5].unbind(-1)  # each [B, N]
     lx, ly, lpsi = leader[:, None, X], leader[:, None, Y], leader[:, None, PSI]  # [B, 1]
     cl, sl = torch.cos(lpsi), torch.sin(lpsi)
     dx, dy = fx - lx, fy - ly  # [B, N]
-    s_e = torch.stack(
+    ego = active.to(fx.dtype)  # zeroes inactive rows
+    s_e = stack_features(
         (
-            cl * dx + sl * dy,  # eq. (2): s_1^e, rotated into the leader's frame
-            -sl * dx + cl * dy,  # s_2^e
-            wrap_angle(fpsi - lpsi),  # s_3^e = psi_e - psi_l in [-pi, pi)
-            fphi,  # s_4^e = phi_e
-            leader[:, None, PHI].expand_as(dx),  # s_5^e = phi_l
-            leader_setpoint[:, None, 0].expand_as(dx),  # s_6^e = phi_d^l
-            fv,  # s_7^e = v_e
-            leader[:, None, V].expand_as(dx),  # s_8^e = v_l
-            leader_setpoint[:, None, 1].expand_as(dx),  # s_9^e = v_d^l
-        ),
-        dim=-1,
+            (cl * dx + sl * dy) * ego,  # eq. (2): s_1^e, rotated into the leader's frame
+            (-sl * dx + cl * dy) * ego,  # s_2^e
+            wrap_angle(fpsi - lpsi) * ego,  # s_3^e = psi_e - psi_l in [-pi, pi)
+            fphi * ego,  # s_4^e = phi_e
+            leader[:, None, PHI] * ego,  # s_5^e = phi_l
+            leader_setpoint[:, None, 0] * ego,  # s_6^e = phi_d^l
+            fv * ego,  # s_7^e = v_e
+            leader[:, None, V] * ego,  # s_8^e = v_l
+            leader_setpoint[:, None, 1] * ego,  # s_9^e = v_d^l
+        )
     )  # [B, N, 9]
 
     ce, se = torch.cos(fpsi)[..., None], torch.sin(fpsi)[..., None]  # [B, N, 1]
     ox, oy = select_others(fx) - fx[..., None], select_others(fy) - fy[..., None]  # [B, N, N-1]
-    s_o = torch.stack(
-        (
-            ce * ox + se * oy,  # eq. (3): s_{1,j}^o, rotated into the ego's frame
-            -se * ox + ce * oy,  # s_{2,j}^o
-            wrap_angle(select_others(fpsi) - fpsi[..., None]),  # s_{3,j}^o = psi_j - psi_e in [-pi, pi)
-            select_others(fphi),  # s_{4,j}^o = phi_j
-            select_others(fv),  # s_{5,j}^o = v_j
-        ),
-        dim=-1,
-    )  # [B, N, N-1, 5]
     s_o_mask = select_others(active) & active[..., None]  # [B, N, N-1]
-    s_o = s_o * s_o_mask[..., None]
-    s_e = s_e * active[..., None]
+    real = s_o_mask.to(fx.dtype)  # zeroes padded rows
+    s_o = stack_features(
+        (
+            (ce * ox + se * oy) * real,  # eq. (3): s_{1,j}^o, rotated into the ego's frame
+            (-se * ox + ce * oy) * real,  # s_{2,j}^o
+            wrap_angle(select_others(fpsi) - fpsi[..., None]) * real,  # s_{3,j}^o = psi_j - psi_e in [-pi, pi)
+            select_others(fphi) * real,  # s_{4,j}^o = phi_j
+            select_others(fv) * real,  # s_{5,j}^o = v_j
+        )
+    )  # [B, N, N-1, 5]
     return Observation(s_e=s_e, s_o=s_o, s_o_mask=s_o_mask, ego_mask=active)
 
 

@@ -32,7 +32,7 @@ from fwflock.sim.kinematics import (
     X,
     Y,
     action_to_setpoint,
-    component_major,
+    batch_fastest,
 )
 from fwflock.sim.leaders import Leader, make_leader
 
@@ -141,8 +141,8 @@ class Flock:
         self.generator = torch.Generator(device=self.device)
         self.seed(seed)
         self.kinematics = FixedWingKinematics(self.sim_cfg)
-        self._integrate = torch.compile(self.kinematics.step, dynamic=False) if compile else self.kinematics.step
         self.leader = leader if leader is not None else make_leader(self.scenario_cfg.leader)
+        self._advance = torch.compile(self._advance_impl, dynamic=False) if compile else self._advance_impl
         self.action_high = torch.tensor(
             [self.sim_cfg.max_roll_action, self.sim_cfg.max_speed_action], device=self.device, dtype=self.dtype
         )
@@ -189,7 +189,7 @@ class Flock:
 
     # --- episode control ---------------------------------------------------------------------
     def _membership(self) -> Tensor:
-        return (self.t[:, None] >= self.join_step) & (self.t[:, None] < self.leave_step)
+        return batch_fastest((self.t[:, None] >= self.join_step) & (self.t[:, None] < self.leave_step))
 
     def reset(
         self,
@@ -250,16 +250,17 @@ class Flock:
         )
         new_state = torch.cat((lead[:, None], fol), dim=1)
         new_sp = new_state[..., [PHI, V]]  # hold the current roll and airspeed until told otherwise
-        self.state = component_major(torch.where(mask[:, None, None], new_state, self.state))
-        self.setpoint = component_major(torch.where(mask[:, None, None], new_sp, self.setpoint))
+        self.state = batch_fastest(torch.where(mask[:, None, None], new_state, self.state))
+        self.setpoint = batch_fastest(torch.where(mask[:, None, None], new_sp, self.setpoint))
         self.active = self._membership()
         self.leader.reset(self, mask)
 
     # --- dynamics ----------------------------------------------------------------------------
     def check_actions(self, actions: Tensor) -> Tensor:
-        """Validate follower actions ``[B, N, 2]`` and clip them into the action box.
+        """Validate follower actions ``[B, N, 2]``.
 
-        Entries of inactive slots are ignored (they may hold anything, NaN included).
+        Entries of inactive slots are ignored (they may hold anything, NaN included). Actions
+        outside the box are clipped in :meth:`step` (or rejected here with ``clip_actions=False``).
 
         Raises:
             ValueError: wrong shape, a non-finite action of an active follower, or (with
@@ -269,19 +270,31 @@ class Flock:
         if tuple(actions.shape) != (b, n, 2):
             raise ValueError(f"actions must have shape [B, N, 2] = [{b}, {n}, 2] (got {list(actions.shape)})")
         actions = actions.to(self.device, self.dtype)
-        bad = ~torch.isfinite(actions).all(-1) & self.active
-        if bool(bad.any()):
-            fb, fi = (int(v) for v in bad.nonzero()[0])
-            raise ValueError(f"actions must be finite; flock {fb}, follower slot {fi} got {actions[fb, fi].tolist()}")
-        actions = torch.where(self.active[..., None], actions, 0.0)
-        if self.sim_cfg.clip_actions:
-            return torch.maximum(torch.minimum(actions, self.action_high), -self.action_high)
-        if bool((actions.abs() > self.action_high).any()):
-            hi = self.action_high.tolist()
-            raise ValueError(
-                f"actions must lie in [-{hi[0]:.4f}, {hi[0]:.4f}] x [-{hi[1]}, {hi[1]}] (clip_actions=False)"
-            )
+        if not bool(torch.isfinite(actions).all()):  # one reduction on the common path
+            bad = ~torch.isfinite(actions).all(-1) & self.active
+            if bool(bad.any()):
+                fb, fi = (int(v) for v in bad.nonzero()[0])
+                got = actions[fb, fi].tolist()
+                raise ValueError(f"actions must be finite; flock {fb}, follower slot {fi} got {got}")
+        if not self.sim_cfg.clip_actions:
+            outside = (actions.abs() > self.action_high).any(-1) & self.active
+            if bool(outside.any()):
+                hi = self.action_high.tolist()
+                raise ValueError(
+                    f"actions must lie in [-{hi[0]:.4f}, {hi[0]:.4f}] x [-{hi[1]}, {hi[1]}] (clip_actions=False)"
+                )
         return actions
+
+    def _advance_impl(
+        self, state: Tensor, setpoint: Tensor, actions: Tensor, active: Tensor, sp_leader: Tensor, eta: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """Eqs. (4)-(5) for the followers, then eq. (1) for every UAV. Pure: no randomness, no state."""
+        act = active[..., None]
+        a = torch.where(act, actions, 0.0)  # inactive slots may hold NaN
+        a = torch.maximum(torch.minimum(a, self.action_high), -self.action_high)  # into the action box
+        sp_f = torch.where(act, action_to_setpoint(state[:, 1:], a, self.sim_cfg), setpoint[:, 1:])  # [B, N, 2]
+        sp = batch_fastest(torch.cat((sp_leader[:, None], sp_f), dim=1))  # [B, 1+N, 2]
+        return self.kinematics.step(state, sp, eta), sp
 
     def step(self, actions: Tensor) -> Membership:
         """Apply follower actions (eqs. 4-5), fly one decision step (eq. 1), update the squad.
@@ -293,17 +306,11 @@ class Flock:
             The squad changes made at the end of the step.
         """
         actions = self.check_actions(actions)
-        sp_f = action_to_setpoint(self.follower_state, actions, self.sim_cfg)  # [B, N, 2]
-        sp_f = torch.where(self.active[..., None], sp_f, self.setpoint[:, 1:])
         sp_l = self.leader.setpoints(self)  # [B, 2]
-        self.setpoint = component_major(torch.cat((sp_l[:, None], sp_f), dim=1))
-        eta = (
-            torch.randn(
-                (3, *self.state.shape[:-1]), generator=self.generator, device=self.device, dtype=self.dtype
-            ).movedim(0, -1)
-            * self._sigma
-        )  # [B, 1+N, 3], component-major, drawn once per decision step
-        self.state = self._integrate(self.state, self.setpoint, eta)
+        b, m = self.state.shape[:2]
+        eta = torch.randn(3, m, b, generator=self.generator, device=self.device, dtype=self.dtype)
+        eta = eta.permute(2, 1, 0) * self._sigma  # [B, 1+N, 3] batch-fastest, drawn once per decision step
+        self.state, self.setpoint = self._advance(self.state, self.setpoint, actions, self.active, sp_l, eta)
         self.t = self.t + 1
         acted = self.active
         self.active = self._membership()
@@ -312,6 +319,6 @@ class Flock:
             fol = spawn_followers(
                 self.leader_state, self.follower_state, acted & self.active, joined, self.scenario_cfg, self.generator
             )
-            self.state = component_major(torch.cat((self.state[:, :1], fol), dim=1))
+            self.state = batch_fastest(torch.cat((self.state[:, :1], fol), dim=1))
             self.setpoint[:, 1:] = torch.where(joined[..., None], fol[..., [PHI, V]], self.setpoint[:, 1:])
         return Membership(acted=acted, joined=joined, left=acted & ~self.active)

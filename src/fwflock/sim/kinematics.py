@@ -10,6 +10,7 @@ every state tensor is ``[..., 6]`` with columns :data:`X`, :data:`Y`, :data:`PSI
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import torch
 from torch import Tensor
@@ -26,13 +27,23 @@ def wrap_angle(a: Tensor) -> Tensor:
     return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
 
 
-def component_major(t: Tensor) -> Tensor:
-    """The same ``[..., F]`` tensor, stored so that each feature column is contiguous.
+def batch_fastest(t: Tensor) -> Tensor:
+    """The same tensor, stored with its first (batch) index varying fastest in memory.
 
-    Shape and values are unchanged (it is a permuted view of ``[F, ...]`` storage). Elementwise
-    ops on whole columns then read contiguous memory, and torch.compile can vectorize them.
+    Shape and values are unchanged: only the strides are reversed (column-major order). The
+    simulator keeps its state this way because every op then runs over B contiguous values. Small
+    inner dimensions (N = 10 UAVs, 5 features) otherwise leave vector units mostly idle and make
+    torch.compile's CPU loops scalar; measured in ``benchmarks/sim_throughput.py``.
     """
-    return t.movedim(-1, 0).contiguous().movedim(0, -1)
+    rev = tuple(reversed(range(t.ndim)))
+    return t.permute(rev).contiguous().permute(rev)
+
+
+def stack_features(cols: Sequence[Tensor]) -> Tensor:
+    """``torch.stack(cols, dim=-1)``, with the result stored batch-fastest (see :func:`batch_fastest`)."""
+    nd = cols[0].ndim
+    rev = tuple(reversed(range(nd)))
+    return torch.stack([c.permute(rev) for c in cols], 0).permute(tuple(reversed(range(nd + 1))))
 
 
 def action_to_setpoint(state: Tensor, action: Tensor, cfg: SimConfig) -> Tensor:
@@ -48,7 +59,7 @@ def action_to_setpoint(state: Tensor, action: Tensor, cfg: SimConfig) -> Tensor:
     """
     phi_d = (state[..., PHI] + action[..., 0]).clamp(-cfg.roll_bound, cfg.roll_bound)  # eq. (4)
     v_d = (state[..., V] + action[..., 1]).clamp(cfg.v_min, cfg.v_max)  # eq. (5)
-    return torch.stack((phi_d, v_d), dim=-1)
+    return stack_features((phi_d, v_d))
 
 
 def action_bounds(cfg: SimConfig) -> tuple[float, float]:
@@ -100,15 +111,14 @@ class FixedWingKinematics:
             eta: ``[..., 3]`` disturbances (eta_x, eta_y, eta_psi), held over the step.
 
         Returns:
-            ``[..., 6]`` new states, headings wrapped to [-pi, pi), stored component-major (see
-            :func:`component_major`).
+            ``[..., 6]`` new states, headings wrapped to [-pi, pi), stored batch-fastest (see
+            :func:`batch_fastest`).
         """
         cfg, h = self.cfg, self.h
-        # Contiguous per-component tensors: elementwise ops on strided column views are several
-        # times slower on CPU.
-        x, y, psi, phi, v, p = state.movedim(-1, 0).contiguous().unbind(0)
-        phi_d, v_d = setpoint.movedim(-1, 0).contiguous().unbind(0)
-        eta_x, eta_y, eta_psi = eta.movedim(-1, 0).contiguous().unbind(0)
+        # Column views; fast when the inputs are stored batch-fastest (see batch_fastest).
+        x, y, psi, phi, v, p = state.unbind(-1)
+        phi_d, v_d = setpoint.unbind(-1)
+        eta_x, eta_y, eta_psi = eta.unbind(-1)
         cv = self._lag_stages(h / cfg.tau_speed)
         cr = self._lag_stages(h / cfg.tau_roll)
         # A fixed loop over sub-steps, not over UAVs: every op is batched over [...].
@@ -140,7 +150,7 @@ class FixedWingKinematics:
             psi = psi.add(acc_psi, alpha=h / 6)
             phi, p = phi_next, p_next
             v = v_d + cv[3] * ev
-        return torch.stack((x, y, wrap_angle(psi), phi, v, p), dim=0).movedim(0, -1)
+        return stack_features((x, y, wrap_angle(psi), phi, v, p))
 
     def _roll_second_order(self, phi: Tensor, p: Tensor, phi_d: Tensor) -> tuple[tuple[Tensor, ...], Tensor, Tensor]:
         """Generic RK4 stages of the second-order roll response (phi, p); returns (phi stages, p', phi')."""
