@@ -45,3 +45,17 @@ def test_layout_helpers_keep_values():
     assert torch.equal(f, t) and f.stride() == (1, 4, 12)
     s = stack_features((t[..., 0], t[..., 1]))
     assert torch.equal(s, t) and s.stride()[0] == 1
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_cuda_rollout_is_deterministic_and_stays_on_device():
+    def run():
+        env = FlockEnv(64, seed=1, device="cuda")
+        env.reset()
+        for _ in range(5):
+            r = env.step(torch.zeros(64, env.n_slots, 2, device="cuda"))
+        return env.flock.state, r
+
+    (s1, r1), (s2, _) = run(), run()
+    assert s1.device.type == "cuda" and r1.obs.s_o.device.type == "cuda"
+    assert torch.equal(s1, s2)
