@@ -39,3 +39,11 @@ def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):
     assert proc.returncode == 2
     err = proc.stderr.strip()
     assert needle in err and "Traceback" not in err and len(err.splitlines()) == 1
+
+
+def test_nets_lists_parameter_counts(capsys):
+    assert main(["nets"]) == 0
+    out = capsys.readouterr().out
+    for name in ("semp", "cnnmp", "lstm", "sa"):
+        assert f"| {name} |" in out
+    assert main(["nets", "--embedding", "gru"]) == 2

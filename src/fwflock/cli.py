@@ -72,6 +72,25 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_nets(args: argparse.Namespace) -> int:
+    from fwflock.config import NetConfig
+    from fwflock.nets import EMBEDDINGS, Actor, Critic, parameter_count
+
+    names = args.embedding or sorted(EMBEDDINGS)
+    for n in names:
+        if n not in EMBEDDINGS:
+            raise ConfigError(f"--embedding must be one of {sorted(EMBEDDINGS)} (got {n!r})")
+    print("| embedding | output dim | embedding params | actor params | critic params |")
+    print("|---|---|---|---|---|")
+    for n in names:
+        actor, critic = Actor(NetConfig(embedding=n)), Critic(NetConfig(embedding=n))
+        print(
+            f"| {n} | {actor.embedding.out_dim} | {parameter_count(actor.embedding)} | {parameter_count(actor)} "
+            f"| {parameter_count(critic)} |"
+        )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fwflock", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -92,6 +111,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="override any SimConfig/ScenarioConfig/RewardConfig field, e.g. --set noise_xy=0",
     )
     fly.set_defaults(func=_cmd_fly)
+    nets = sub.add_parser("nets", help="list the set embeddings with the actor's and critic's parameter counts")
+    nets.add_argument("--embedding", nargs="+", help="embeddings to list (default: all registered)")
+    nets.set_defaults(func=_cmd_nets)
     return p
 
 

@@ -218,6 +218,85 @@ class RewardConfig:
         )
 
 
+ACTIVATIONS = ("relu", "tanh", "elu", "sigmoid", "identity")
+
+
+def _positive_ints(v: Any) -> bool:
+    return isinstance(v, tuple) and len(v) > 0 and all(isinstance(x, int) and x >= 1 for x in v)
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """Actor and critic (Fig. 3) and the set embeddings (Fig. 2, Table II baselines).
+
+    The paper's Figs. 2-3 give the structure but not legible widths; the widths here are ours
+    unless a field says otherwise.
+    """
+
+    embedding: str = "semp"
+    """Set embedding of s^o, a key of ``fwflock.nets.EMBEDDINGS`` (semp, cnnmp, lstm, sa)."""
+    se_hidden: int = 64
+    """Width of the dense ReLU layer on s^e (Fig. 3). Ours."""
+    trunk: tuple[int, ...] = (256, 128, 64)
+    """Widths of the three dense layers after the merge (Fig. 3: "3 dense layers"). Ours."""
+    trunk_activations: tuple[str, ...] = ("relu", "relu", "tanh")
+    """Their activations (Fig. 3: "different activation functions"). Ours."""
+    conv_channels: tuple[int, ...] = (64, 64)
+    """Filters of Conv1 and Conv2 in SEMP/CNNMP; the last is the embedding size (64, Sec. IV-B)."""
+    conv_activation: str = "relu"
+    """Activation after each SEMP/CNNMP convolution. Ours."""
+    se_reduction: int = 4
+    """SE excitation bottleneck: hidden width = channels / se_reduction. Ours (Hu et al. use 16)."""
+    lstm_hidden: int = 64
+    """LSTM cells (Sec. IV-B: 64, matching SEMP's embedding)."""
+    sa_mlp1: tuple[int, ...] = (150, 100)
+    """SA (Chen et al., ICRA 2019) mlp1 widths, ReLU after each."""
+    sa_mlp2: tuple[int, ...] = (100, 50)
+    """SA mlp2 widths; the last is the embedding size."""
+    sa_attention: tuple[int, ...] = (100, 100)
+    """SA attention hidden widths; a final linear layer gives one score per follower."""
+
+    def __post_init__(self) -> None:
+        c = "NetConfig"
+        _check(
+            isinstance(self.embedding, str) and self.embedding != "",
+            c,
+            "embedding",
+            "an embedding name",
+            self.embedding,
+        )
+        _check(
+            isinstance(self.se_hidden, int) and self.se_hidden >= 1, c, "se_hidden", "an integer >= 1", self.se_hidden
+        )
+        for name in ("trunk", "conv_channels", "sa_mlp1", "sa_mlp2", "sa_attention"):
+            v = getattr(self, name)
+            _check(_positive_ints(v), c, name, "a non-empty tuple of integers >= 1", v)
+        _check(len(self.conv_channels) == 2, c, "conv_channels", "two filter counts (Conv1, Conv2)", self.conv_channels)
+        _check(
+            isinstance(self.trunk_activations, tuple) and len(self.trunk_activations) == len(self.trunk),
+            c,
+            "trunk_activations",
+            f"a tuple of {len(self.trunk)} activations, one per trunk layer",
+            self.trunk_activations,
+        )
+        for act in (*self.trunk_activations, self.conv_activation):
+            _check(act in ACTIVATIONS, c, "trunk_activations/conv_activation", f"one of {ACTIVATIONS}", act)
+        _check(
+            isinstance(self.se_reduction, int) and 1 <= self.se_reduction <= min(self.conv_channels),
+            c,
+            "se_reduction",
+            f"an integer in [1, {min(self.conv_channels)}]",
+            self.se_reduction,
+        )
+        _check(
+            isinstance(self.lstm_hidden, int) and self.lstm_hidden >= 1,
+            c,
+            "lstm_hidden",
+            "an integer >= 1",
+            self.lstm_hidden,
+        )
+
+
 ENV_CONFIGS = (SimConfig, ScenarioConfig, RewardConfig)
 
 
