@@ -91,6 +91,67 @@ def _cmd_nets(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_train(args: argparse.Namespace) -> int:
+    import torch
+
+    from fwflock.config import NetConfig, TrainConfig
+    from fwflock.train.checkpoint import CheckpointError
+    from fwflock.train.trainer import PRESETS, Settings, Trainer, TrainingError
+
+    if args.device.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"--device {args.device} asked for, but no CUDA device is available")
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    try:
+        if args.resume:
+            trainer = Trainer.resume(args.resume, progress=not args.no_progress, episodes=args.episodes)
+            out = Path(args.resume)
+        else:
+            if args.out is None:
+                raise ConfigError("--out is required (or --resume RUN_DIR)")
+            if args.preset not in PRESETS:
+                raise ConfigError(f"--preset must be one of {sorted(PRESETS)} (got {args.preset!r})")
+            train_fields = {f.name for f in dataclasses.fields(TrainConfig)}
+            net_fields = {f.name for f in dataclasses.fields(NetConfig)}
+            overrides = _parse_set(args.set)
+            t_over = {k: v for k, v in overrides.items() if k in train_fields}
+            n_over = {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items() if k in net_fields}
+            e_over = {k: v for k, v in overrides.items() if k not in train_fields and k not in net_fields}
+            if args.episodes is not None:
+                t_over["episodes"] = args.episodes
+            if args.compile:
+                t_over["compile"] = True
+            train = dataclasses.replace(PRESETS[args.preset], **t_over)
+            sim, scenario, reward = split_overrides(e_over)
+            settings = Settings(
+                embeddings=list(args.embedding),
+                seeds=list(args.seeds),
+                preset=args.preset,
+                train=train,
+                sim=sim,
+                scenario=scenario,
+                reward=reward,
+                net=NetConfig(**n_over),
+                device=args.device,
+            )
+            trainer = Trainer.create(settings, args.out, progress=not args.no_progress)
+            out = Path(args.out)
+        status = trainer.train()
+    except CheckpointError as e:
+        print(f"fwflock: error: {e}", file=sys.stderr)
+        return 2
+    except TrainingError as e:
+        print(
+            f"fwflock: training stopped: {e}; the last good checkpoint is {out / 'checkpoint.safetensors'}",
+            file=sys.stderr,
+        )
+        return 1
+    if status == "interrupted":
+        print(f"interrupted at episode {trainer.episode}; checkpoint saved. Resume with: fwflock train --resume {out}")
+        return 130
+    print(f"done: {trainer.episode} episodes in {trainer.wall:.0f} s; run folder {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fwflock", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -111,6 +172,24 @@ def build_parser() -> argparse.ArgumentParser:
         help="override any SimConfig/ScenarioConfig/RewardConfig field, e.g. --set noise_xy=0",
     )
     fly.set_defaults(func=_cmd_fly)
+    train = sub.add_parser("train", help="train PS-CACER (Algorithm 1); several seeds/embeddings train in lockstep")
+    train.add_argument("--embedding", nargs="+", default=["semp"], help="embedding(s): semp cnnmp lstm sa")
+    train.add_argument("--seeds", type=int, nargs="+", default=[0], help="seed(s); each (embedding, seed) is a run")
+    train.add_argument("--preset", default="paper", help="paper (Algorithm 1 as published), fast, smoke")
+    train.add_argument("--episodes", type=int, help="override the preset's number of episodes M")
+    train.add_argument("--out", help="run folder (config, checkpoint, logs, weights)")
+    train.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its checkpoint")
+    train.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
+    train.add_argument("--compile", action="store_true", help="torch.compile the env step and the update")
+    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override any TrainConfig/NetConfig/SimConfig/ScenarioConfig/RewardConfig field",
+    )
+    train.set_defaults(func=_cmd_train)
     nets = sub.add_parser("nets", help="list the set embeddings with the actor's and critic's parameter counts")
     nets.add_argument("--embedding", nargs="+", help="embeddings to list (default: all registered)")
     nets.set_defaults(func=_cmd_nets)

@@ -297,6 +297,97 @@ class NetConfig:
         )
 
 
+@dataclass(frozen=True)
+class TrainConfig:
+    """PS-CACER (Algorithm 1) and the run around it. Defaults are the paper's (Sec. IV-A, Table I)."""
+
+    episodes: int = 30000
+    """Training episodes M. Sec. IV-A."""
+    steps: int = 60
+    """Decision steps per episode N_s. Sec. IV-A."""
+    batch_size: int = 64
+    """Minibatch N_b sampled from the replay memory per update. Sec. IV-A."""
+    buffer_size: int = 100000
+    """Replay memory capacity N (transitions of all followers). *Table I*."""
+    gamma: float = 0.95
+    """Discount factor gamma. *Table I*."""
+    lr_actor: float = 1e-3
+    """Adam learning rate of the actor. Sec. IV-A."""
+    lr_critic: float = 1e-4
+    """Adam learning rate of the critic. Sec. IV-A."""
+    sigma_start: float = 0.5
+    """Exploration noise std at episode 0, in units of the action half-range. Sec. IV-A."""
+    sigma_end: float = 0.05
+    """Exploration noise std after ``sigma_episodes``, held from then on. Sec. IV-A."""
+    sigma_episodes: int = 2000
+    """Episodes over which sigma anneals exponentially from start to end. Sec. IV-A."""
+    update_every: int = 1
+    """Decision steps between updates (Algorithm 1: 1, an update at every step)."""
+    reward_scale: float = 1.0
+    """Rewards are multiplied by this inside the learner (1 = the paper). Ours, an option: the
+    positive-TD set is the same for a critic of matching scale, but with returns of order
+    r / (1 - gamma) ~ -1000 a critic at lr 1e-4 needs many updates just to reach that scale."""
+    learning_starts: int = 64
+    """Transitions in the replay memory before the first update (ours; >= batch_size)."""
+    window: int = 100
+    """Episodes averaged for the logged average reward G_Avg, eq. (9) (N_e = 100)."""
+    log_every: int = 10
+    """Episodes between log rows (TensorBoard and CSV)."""
+    checkpoint_every: int = 500
+    """Episodes between checkpoints (also written on Ctrl-C / SIGTERM and at the end)."""
+    compile: bool = False
+    """torch.compile the environment step and the update (faster; one-off compile time)."""
+    threads: int = 1
+    """torch CPU threads per process."""
+
+    def __post_init__(self) -> None:
+        c = "TrainConfig"
+        for name in (
+            "episodes",
+            "steps",
+            "batch_size",
+            "buffer_size",
+            "update_every",
+            "log_every",
+            "checkpoint_every",
+            "window",
+            "threads",
+        ):
+            v = getattr(self, name)
+            _check(isinstance(v, int) and not isinstance(v, bool) and v >= 1, c, name, "an integer >= 1", v)
+        _check(
+            isinstance(self.sigma_episodes, int) and self.sigma_episodes >= 0,
+            c,
+            "sigma_episodes",
+            "an integer >= 0",
+            self.sigma_episodes,
+        )
+        _check(_finite(self.gamma) and 0 <= self.gamma < 1, c, "gamma", "in [0, 1)", self.gamma)
+        _check(_finite(self.reward_scale) and self.reward_scale > 0, c, "reward_scale", "> 0", self.reward_scale)
+        for name in ("lr_actor", "lr_critic"):
+            v = getattr(self, name)
+            _check(_finite(v) and 0 < v <= 1, c, name, "in (0, 1]", v)
+        _check(_finite(self.sigma_start) and self.sigma_start >= 0, c, "sigma_start", ">= 0", self.sigma_start)
+        _check(_finite(self.sigma_end) and self.sigma_end >= 0, c, "sigma_end", ">= 0", self.sigma_end)
+        _check(
+            self.sigma_start > 0 or self.sigma_end == 0,
+            c,
+            "sigma_start",
+            "> 0 when sigma_end > 0 (exponential schedule)",
+            self.sigma_start,
+        )
+        _check(
+            self.buffer_size >= self.batch_size, c, "buffer_size", f">= batch_size={self.batch_size}", self.buffer_size
+        )
+        _check(
+            isinstance(self.learning_starts, int) and self.learning_starts >= self.batch_size,
+            c,
+            "learning_starts",
+            f"an integer >= batch_size={self.batch_size}",
+            self.learning_starts,
+        )
+
+
 ENV_CONFIGS = (SimConfig, ScenarioConfig, RewardConfig)
 
 

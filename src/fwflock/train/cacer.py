@@ -1,0 +1,158 @@
+"""PS-CACER's update (Algorithm 1, lines 17-24) for P runs of one architecture at once.
+
+Per run, on a minibatch of N_b transitions:
+
+- TD error ``delta_k = r_k + gamma V(s'_k) - V(s_k)``, no gradient through the target;
+- critic loss ``mean_k delta_k^2``;
+- actor loss ``mean over {k : delta_k > 0} of ||a_k - Act(s_k)||^2`` (the positive-TD scheme of
+  CACER), and no actor step at all when no sample has ``delta_k > 0``.
+
+The actor is trained on the TD errors of the critic *before* the critic's own step, as in the
+algorithm (lines 19-24). The critic evaluates s and s' in one pass on their concatenation, and the
+positive-TD selection is a float mask, so shapes never depend on the data.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import Tensor, nn
+
+from fwflock.nets.population import Population
+from fwflock.train.replay import Batch
+
+
+class Single(nn.Module):
+    """One network behind the population interface: inputs and outputs carry a leading P = 1."""
+
+    def __init__(self, module: nn.Module) -> None:
+        super().__init__()
+        self.module = module
+        self.size = 1
+
+    def forward(self, *inputs: Tensor) -> Tensor:
+        return self.module(*(x[0] for x in inputs)).unsqueeze(0)
+
+    def member(self, i: int, template: nn.Module) -> nn.Module:
+        assert i == 0
+        return self.module
+
+    def run_params(self) -> list[Tensor]:
+        return list(self.module.parameters())
+
+
+def stack(modules: list[nn.Module]) -> nn.Module:
+    """A :class:`Single` for one module, a :class:`~fwflock.nets.Population` for several."""
+    return Single(modules[0]) if len(modules) == 1 else Population(modules)
+
+
+class UpdateStats(NamedTuple):
+    """Per-run statistics of one update, each ``[P]``."""
+
+    critic_loss: Tensor
+    actor_loss: Tensor
+    positive_fraction: Tensor
+
+
+def td_errors(critic: nn.Module, batch: Batch, gamma: float) -> Tensor:
+    """``[P, B]`` TD errors; V(s) and V(s') come from one critic pass on [s; s']."""
+    b = batch.s_e.shape[1]
+    v = critic(
+        torch.cat((batch.s_e, batch.s2_e), 1),
+        torch.cat((batch.s_o, batch.s2_o), 1),
+        torch.cat((batch.mask, batch.mask2), 1),
+    )  # [P, 2B]
+    v_s, v_s2 = v[:, :b], v[:, b:]
+    return batch.reward + gamma * v_s2.detach() - v_s  # Algorithm 1, line 19
+
+
+def losses(actor: nn.Module, critic: nn.Module, batch: Batch, gamma: float) -> tuple[Tensor, Tensor, Tensor]:
+    """Per-run (critic loss, actor loss, positive-TD mask), the losses ``[P]``, the mask ``[P, B]``."""
+    delta = td_errors(critic, batch, gamma)
+    critic_loss = delta.pow(2).mean(1)  # line 24: (1/N_b) sum_k delta_k^2
+    positive = (delta.detach() > 0).to(delta.dtype)  # line 20: D' = {k : delta_k > 0}
+    err = (batch.action - actor(batch.s_e, batch.s_o, batch.mask)).pow(2).sum(-1)  # ||a_k - Act(s_k)||^2
+    actor_loss = (positive * err).sum(1) / positive.sum(1).clamp(min=1.0)  # line 23, mean over D'
+    return critic_loss, actor_loss, positive
+
+
+class Learner:
+    """Actor, critic and their Adam optimizers for P runs of one architecture.
+
+    Args:
+        actors, critics: the P initial networks (one per run).
+        lr_actor, lr_critic: Adam learning rates.
+        gamma: discount.
+        reward_scale: rewards are multiplied by this before the TD error (1 = the paper).
+        compile: ``torch.compile`` the loss computation.
+    """
+
+    def __init__(
+        self,
+        actors: list[nn.Module],
+        critics: list[nn.Module],
+        lr_actor: float,
+        lr_critic: float,
+        gamma: float,
+        reward_scale: float = 1.0,
+        compile: bool = False,
+    ) -> None:
+        self.size = len(actors)
+        self.actor, self.critic = stack(actors), stack(critics)
+        self.gamma = gamma
+        self.reward_scale = reward_scale
+        kw = {"foreach": True}
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=lr_actor, **kw)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=lr_critic, **kw)
+        self._losses = torch.compile(losses, dynamic=False) if compile else losses
+
+    def act(self, s_e: Tensor, s_o: Tensor, mask: Tensor) -> Tensor:
+        """Deterministic actions ``[P, K, 2]`` for observations ``[P, K, ...]``."""
+        with torch.no_grad():
+            return self.actor(s_e, s_o, mask)
+
+    def update(self, batch: Batch) -> UpdateStats:
+        """One PS-CACER update of every run on its own minibatch."""
+        if self.reward_scale != 1.0:
+            batch = batch._replace(reward=batch.reward * self.reward_scale)
+        critic_loss, actor_loss, positive = self._losses(self.actor, self.critic, batch, self.gamma)
+        self.actor_opt.zero_grad(set_to_none=True)
+        self.critic_opt.zero_grad(set_to_none=True)
+        (critic_loss.sum() + actor_loss.sum()).backward()  # runs and networks do not share weights
+        n_pos = positive.sum(1)
+        skip = n_pos == 0
+        if bool(skip.any()):  # rare: a minibatch with no positive TD error gets no actor step
+            self._step_skipping(skip)
+        else:
+            self.actor_opt.step()
+        self.critic_opt.step()
+        return UpdateStats(critic_loss.detach(), actor_loss.detach(), n_pos / positive.shape[1])
+
+    def _step_skipping(self, skip: Tensor) -> None:
+        """Actor step for the runs not in ``skip``; the skipped runs' weights and moments are restored.
+
+        Adam's step counter is one per stacked tensor, so a skipped run's bias correction afterwards
+        uses the shared count (a deviation that vanishes as the count grows).
+        """
+        if self.size == 1:
+            return
+        params = list(self.actor.parameters())
+        saved = [(p.detach().clone(), {k: v.clone() for k, v in self.actor_opt.state[p].items()}) for p in params]
+        self.actor_opt.step()
+        with torch.no_grad():
+            for p, (old, old_state) in zip(params, saved):
+                k = skip.reshape(-1, *([1] * (p.dim() - 1)))  # [P, 1, ...]
+                p.copy_(torch.where(k, old, p))
+                for name, val in self.actor_opt.state[p].items():
+                    if val.shape == p.shape:  # exp_avg, exp_avg_sq (zero before a first step)
+                        before = old_state.get(name, torch.zeros_like(val))
+                        val.copy_(torch.where(k, before, val))
+
+    def state_dict(self) -> dict:
+        return {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+        }

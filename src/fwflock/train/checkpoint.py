@@ -1,0 +1,90 @@
+"""Checkpoints as safetensors files (never pickle): nested state flattened to tensors + JSON metadata.
+
+Written atomically: to a temporary file in the same folder, flushed to disk, then renamed over the
+old checkpoint, so a crash at any moment leaves either the old or the new file, never a torn one.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+_SEP = "/"
+_META = "__fwflock__"
+
+
+class CheckpointError(Exception):
+    """A checkpoint is missing, unreadable, or does not match the run. The message is one line."""
+
+
+def _flatten(obj: Any, prefix: str, tensors: dict[str, torch.Tensor], meta: dict[str, Any]) -> None:
+    if isinstance(obj, torch.Tensor):
+        tensors[prefix] = obj.detach().contiguous().clone()
+    elif isinstance(obj, dict):
+        if not obj:
+            meta[prefix] = {}
+        for k, v in obj.items():
+            key = str(k)
+            if _SEP in key:
+                raise ValueError(f"checkpoint keys may not contain {_SEP!r}: {key!r}")
+            _flatten(v, f"{prefix}{_SEP}{key}" if prefix else key, tensors, meta)
+    else:
+        meta[prefix] = obj
+
+
+def _insert(root: dict, path: str, value: Any) -> None:
+    parts = path.split(_SEP)
+    node = root
+    for part in parts[:-1]:
+        key = int(part) if part.isdigit() else part
+        node = node.setdefault(key, {})
+    last = parts[-1]
+    node[int(last) if last.isdigit() else last] = value
+
+
+def save_checkpoint(path: str | Path, state: dict[str, Any]) -> None:
+    """Write ``state`` (nested dicts of tensors and JSON values) to ``path`` atomically."""
+    path = Path(path)
+    tensors: dict[str, torch.Tensor] = {}
+    meta: dict[str, Any] = {}
+    _flatten(state, "", tensors, meta)
+    tmp = path.with_name(path.name + ".tmp")
+    save_file(tensors, str(tmp), metadata={_META: json.dumps(meta)})
+    with open(tmp, "rb+") as fh:
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    """Read a checkpoint written by :func:`save_checkpoint`.
+
+    Raises:
+        CheckpointError: missing, truncated or corrupt file, or not an fwflock checkpoint.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"no checkpoint at {path}")
+    try:
+        tensors = load_file(str(path))
+        from safetensors import safe_open
+
+        with safe_open(str(path), framework="pt") as fh:
+            raw = (fh.metadata() or {}).get(_META)
+    except (SafetensorError, OSError, ValueError) as e:
+        raise CheckpointError(
+            f"checkpoint {path} is unreadable (truncated or corrupt): {str(e).splitlines()[0]}"
+        ) from e
+    if raw is None:
+        raise CheckpointError(f"{path} is a safetensors file but not an fwflock checkpoint")
+    root: dict[str, Any] = {}
+    for k, v in json.loads(raw).items():
+        _insert(root, k, v)
+    for k, v in tensors.items():
+        _insert(root, k, v)
+    return root

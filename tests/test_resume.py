@@ -1,0 +1,104 @@
+"""Kill a training run at an arbitrary point, resume it, and get bitwise the uninterrupted result."""
+
+import csv
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from safetensors.torch import load_file
+
+from fwflock.cli import main
+
+ARGS = ["--preset", "smoke", "--set", "episodes=40", "--set", "checkpoint_every=3", "--no-progress"]
+ARGS += ["--seeds", "0", "1"]  # a population of two runs, so the stacked path is covered too
+
+
+def _train(out: Path) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "fwflock.cli", "train", "--out", str(out), *ARGS]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for(path: Path, timeout: float = 120.0) -> None:
+    t0 = time.time()
+    while not path.exists():
+        if time.time() - t0 > timeout:
+            raise TimeoutError(path)
+        time.sleep(0.02)
+
+
+def _rows(path: Path) -> list[dict]:
+    with open(path, newline="") as fh:
+        drop = {"charts/episodes_per_s", "charts/wall_s"}
+        return [{k: v for k, v in r.items() if k not in drop} for r in csv.DictReader(fh)]
+
+
+def _same_run(a: Path, b: Path) -> None:
+    for run in ("semp__seed0", "semp__seed1"):
+        for f in ("actor.safetensors", "critic.safetensors"):
+            wa, wb = load_file(str(a / run / f)), load_file(str(b / run / f))
+            assert wa.keys() == wb.keys()
+            for k in wa:
+                assert (wa[k] == wb[k]).all(), (run, f, k)  # bitwise
+        assert _rows(a / run / "metrics.csv") == _rows(b / run / "metrics.csv")
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref") / "run"
+    p = _train(out)
+    assert p.wait(timeout=300) == 0, p.stderr.read()
+    return out
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_killed_run_resumes_bitwise(tmp_path, reference, sig):
+    out = tmp_path / "run"
+    p = _train(out)
+    _wait_for(out / "checkpoint.safetensors")
+    time.sleep(0.15)  # somewhere mid-episode, past the first checkpoint
+    p.send_signal(sig)
+    rc = p.wait(timeout=120)
+    if rc == 0:
+        pytest.skip("the run finished before the signal arrived")
+    assert rc == (-signal.SIGKILL if sig == signal.SIGKILL else 130), p.stderr.read()
+    assert main(["train", "--resume", str(out), "--no-progress"]) == 0
+    _same_run(reference, out)
+
+
+def test_corrupt_and_mismatched_checkpoints_give_one_line(tmp_path, reference, capsys):
+    import shutil
+
+    bad = tmp_path / "bad"
+    shutil.copytree(reference, bad)
+    ck = bad / "checkpoint.safetensors"
+    ck.write_bytes(ck.read_bytes()[: ck.stat().st_size // 2])  # truncated
+    assert main(["train", "--resume", str(bad), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "unreadable" in err and len(err.splitlines()) == 1
+
+    other = tmp_path / "other"
+    shutil.copytree(reference, other)
+    cfg = (other / "config.json").read_text().replace('"semp"', '"cnnmp"', 1)
+    (other / "config.json").write_text(cfg)
+    assert main(["train", "--resume", str(other), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "holds runs" in err and len(err.splitlines()) == 1
+
+    assert main(["train", "--resume", str(tmp_path / "nothing"), "--no-progress"]) == 2
+    assert "no run to resume" in capsys.readouterr().err
+
+
+def test_train_cli_rejects_bad_input(tmp_path, capsys):
+    for args, needle in [
+        (["--preset", "nope"], "--preset must be one of"),
+        (["--embedding", "gru"], "--embedding must be one of"),
+        (["--set", "gamma=1.5"], "TrainConfig.gamma"),
+        (["--set", "d1=99"], "RewardConfig.d2"),
+        (["--seeds", "1", "1"], "--seeds must be distinct"),
+    ]:
+        assert main(["train", "--out", str(tmp_path / "x"), "--no-progress", *args]) == 2
+        err = capsys.readouterr().err.strip()
+        assert needle in err and len(err.splitlines()) == 1

@@ -1,0 +1,164 @@
+import dataclasses
+import math
+
+import pytest
+import torch
+
+from fwflock.config import ConfigError, NetConfig, RewardConfig, ScenarioConfig, SimConfig, TrainConfig
+from fwflock.nets import Actor, Critic
+from fwflock.train import PRESETS, Learner, ReplayBuffer, Settings, Trainer, TrainingError, losses, sigma_at, td_errors
+from fwflock.train.replay import Batch
+
+
+def _batch(p=1, b=16, j=4, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return Batch(
+        s_e=torch.randn(p, b, 9, generator=g) * 40,
+        s_o=torch.randn(p, b, j, 5, generator=g) * 40,
+        mask=torch.rand(p, b, j, generator=g) < 0.7,
+        action=(torch.rand(p, b, 2, generator=g) * 2 - 1) * torch.tensor([math.pi / 18, 1.0]),
+        reward=torch.randn(p, b, generator=g) * 2,
+        s2_e=torch.randn(p, b, 9, generator=g) * 40,
+        s2_o=torch.randn(p, b, j, 5, generator=g) * 40,
+        mask2=torch.rand(p, b, j, generator=g) < 0.7,
+    )
+
+
+def _nets(seed=0, emb="semp"):
+    torch.manual_seed(seed)
+    return Actor(NetConfig(embedding=emb)), Critic(NetConfig(embedding=emb))
+
+
+def test_positive_td_filter_selects_exactly_positive_samples():
+    actor, critic = _nets()
+    lr = Learner([actor], [critic], 1e-3, 1e-4, 0.95)
+    batch = _batch(b=64)
+    delta = td_errors(lr.critic, batch, 0.95)[0].detach()
+    assert 0 < int((delta > 0).sum()) < 64  # both signs present, so the filter matters
+    closs, aloss, positive = losses(lr.actor, lr.critic, batch, 0.95)
+    assert torch.equal(positive[0] > 0, delta > 0)
+    keep = delta > 0
+    a_pred = actor(batch.s_e[0], batch.s_o[0], batch.mask[0])
+    expect = (batch.action[0][keep] - a_pred[keep]).pow(2).sum(-1).mean()
+    torch.testing.assert_close(aloss[0], expect)
+    torch.testing.assert_close(closs[0], delta.pow(2).mean())
+
+
+def test_critic_target_has_no_gradient():
+    actor, critic = _nets()
+    batch = _batch(b=32)
+    lr = Learner([actor], [critic], 1e-3, 1e-4, 0.95)
+    closs, _, _ = losses(lr.actor, lr.critic, batch, 0.95)
+    closs.sum().backward()
+    got = [p.grad.clone() for p in critic.parameters()]
+    # Reference: separate passes, target explicitly detached.
+    critic.zero_grad()
+    v_s = critic(batch.s_e[0], batch.s_o[0], batch.mask[0])
+    with torch.no_grad():
+        v_s2 = critic(batch.s2_e[0], batch.s2_o[0], batch.mask2[0])
+    ((batch.reward[0] + 0.95 * v_s2 - v_s) ** 2).mean().backward()
+    for g, p in zip(got, critic.parameters()):
+        torch.testing.assert_close(g, p.grad, rtol=1e-4, atol=1e-5)
+    # And it does differ from letting gradients flow through V(s').
+    critic.zero_grad()
+    v_s2 = critic(batch.s2_e[0], batch.s2_o[0], batch.mask2[0])
+    ((batch.reward[0] + 0.95 * v_s2 - v_s.detach() * 0 - critic(batch.s_e[0], batch.s_o[0], batch.mask[0])) ** 2).mean().backward()
+    assert any(not torch.allclose(g, p.grad) for g, p in zip(got, critic.parameters()))
+
+
+def test_no_positive_td_skips_the_actor_step():
+    actor, critic = _nets()
+    lr = Learner([actor], [critic], 1e-2, 1e-4, 0.95)
+    batch = _batch(b=16)._replace(reward=torch.full((1, 16), -1e6))  # every delta < 0
+    before = [p.detach().clone() for p in actor.parameters()]
+    stats = lr.update(batch)
+    assert float(stats.positive_fraction[0]) == 0.0
+    assert all(torch.equal(a, b) for a, b in zip(before, actor.parameters()))
+
+
+def test_population_skip_restores_only_that_run():
+    a0, c0 = _nets(0)
+    a1, c1 = _nets(1)
+    lr = Learner([a0, a1], [c0, c1], 1e-2, 1e-4, 0.95)
+    batch = _batch(p=2, b=16)
+    rew = batch.reward.clone()
+    rew[1] = -1e6  # run 1 has no positive TD error
+    rew[0] = 1e6  # run 0 only positive ones
+    params = list(lr.actor.parameters())
+    before = [p.detach().clone() for p in params]
+    lr.update(batch._replace(reward=rew))
+    for p, b in zip(params, before):
+        assert torch.equal(p[1], b[1])
+    assert any(not torch.equal(p[0], b[0]) for p, b in zip(params, before))
+
+
+def test_exploration_schedule():
+    cfg = TrainConfig()
+    assert sigma_at(cfg, 0) == pytest.approx(0.5)
+    assert sigma_at(cfg, 1000) == pytest.approx(0.5 * 0.1**0.5)
+    assert sigma_at(cfg, 2000) == pytest.approx(0.05)
+    assert sigma_at(cfg, 5000) == pytest.approx(0.05)
+    assert sigma_at(cfg, 1999) > 0.05
+
+
+def test_replay_ring_per_run():
+    rb = ReplayBuffer(runs=2, capacity=5, others=2)
+    k = 4
+    valid = torch.tensor([[True, True, False, False], [True, True, True, True]])
+
+    def fields(val):
+        return (
+            torch.full((2, k, 9), val), torch.full((2, k, 2, 5), val), torch.ones(2, k, 2, dtype=torch.bool),
+            torch.full((2, k, 2), val), torch.arange(2 * k, dtype=torch.float32).reshape(2, k) + val,
+            torch.full((2, k, 9), val), torch.full((2, k, 2, 5), val), torch.zeros(2, k, 2, dtype=torch.bool),
+        )
+
+    rb.add(valid, *fields(0.0))
+    assert rb.size.tolist() == [2, 4] and rb.pos.tolist() == [2, 4]
+    rb.add(valid, *fields(100.0))
+    assert rb.size.tolist() == [4, 5] and rb.pos.tolist() == [4, 3]  # run 1 wrapped around
+    # Run 1 keeps the newest 5: 104 goes to slot 4, then 105..107 wrap around to slots 0-2.
+    assert rb.storage[1, :, rb._sizes[0] + rb._sizes[1] + rb._sizes[2] + 2].tolist() == [105, 106, 107, 7, 104]
+    gens = [torch.Generator().manual_seed(0), torch.Generator().manual_seed(1)]
+    b = rb.sample(50, gens)
+    assert b.s_o.shape == (2, 50, 2, 5) and b.mask.dtype == torch.bool
+    assert set(b.reward[0].tolist()) <= {0.0, 1.0, 100.0, 101.0}
+    assert bool(b.mask.all()) and not bool(b.mask2.any())
+
+
+def test_bad_train_configs_rejected():
+    for kw, field in [
+        ({"gamma": 1.0}, "gamma"),
+        ({"batch_size": 0}, "batch_size"),
+        ({"buffer_size": 10, "batch_size": 64}, "buffer_size"),
+        ({"lr_actor": -1.0}, "lr_actor"),
+        ({"episodes": 0}, "episodes"),
+        ({"learning_starts": 10}, "learning_starts"),
+        ({"reward_scale": 0.0}, "reward_scale"),
+    ]:
+        with pytest.raises(ConfigError, match=field):
+            TrainConfig(**kw)
+
+
+def _settings(**train_kw):
+    cfg = dataclasses.replace(PRESETS["smoke"], **train_kw)
+    return Settings(["semp"], [0], "smoke", cfg, SimConfig(), ScenarioConfig(), RewardConfig(), NetConfig())
+
+
+def test_nan_stops_the_run_naming_the_step_and_keeps_the_checkpoint(tmp_path):
+    tr = Trainer.create(_settings(episodes=4, checkpoint_every=1), tmp_path / "run", progress=False)
+    lr = tr.groups[0].learner
+    calls = [0]
+    real = lr._losses
+
+    def poisoned(*a):
+        calls[0] += 1
+        c, act, pos = real(*a)
+        return (c * math.nan if calls[0] > 25 else c), act, pos
+
+    lr._losses = poisoned
+    with pytest.raises(TrainingError, match=r"non-finite loss in run semp__seed0 at episode \d+, step \d+"):
+        tr.train()
+    good = Trainer.resume(tmp_path / "run", progress=False)
+    assert good.episode >= 1
+    assert all(bool(torch.isfinite(p).all()) for p in good.groups[0].learner.actor.parameters())
