@@ -62,7 +62,9 @@ def test_critic_target_has_no_gradient():
     # And it does differ from letting gradients flow through V(s').
     critic.zero_grad()
     v_s2 = critic(batch.s2_e[0], batch.s2_o[0], batch.mask2[0])
-    ((batch.reward[0] + 0.95 * v_s2 - v_s.detach() * 0 - critic(batch.s_e[0], batch.s_o[0], batch.mask[0])) ** 2).mean().backward()
+    (
+        (batch.reward[0] + 0.95 * v_s2 - v_s.detach() * 0 - critic(batch.s_e[0], batch.s_o[0], batch.mask[0])) ** 2
+    ).mean().backward()
     assert any(not torch.allclose(g, p.grad) for g, p in zip(got, critic.parameters()))
 
 
@@ -108,9 +110,14 @@ def test_replay_ring_per_run():
 
     def fields(val):
         return (
-            torch.full((2, k, 9), val), torch.full((2, k, 2, 5), val), torch.ones(2, k, 2, dtype=torch.bool),
-            torch.full((2, k, 2), val), torch.arange(2 * k, dtype=torch.float32).reshape(2, k) + val,
-            torch.full((2, k, 9), val), torch.full((2, k, 2, 5), val), torch.zeros(2, k, 2, dtype=torch.bool),
+            torch.full((2, k, 9), val),
+            torch.full((2, k, 2, 5), val),
+            torch.ones(2, k, 2, dtype=torch.bool),
+            torch.full((2, k, 2), val),
+            torch.arange(2 * k, dtype=torch.float32).reshape(2, k) + val,
+            torch.full((2, k, 9), val),
+            torch.full((2, k, 2, 5), val),
+            torch.zeros(2, k, 2, dtype=torch.bool),
         )
 
     rb.add(valid, *fields(0.0))

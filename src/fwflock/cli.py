@@ -174,7 +174,9 @@ def build_parser() -> argparse.ArgumentParser:
     fly.set_defaults(func=_cmd_fly)
     train = sub.add_parser("train", help="train PS-CACER (Algorithm 1); several seeds/embeddings train in lockstep")
     train.add_argument("--embedding", nargs="+", default=["semp"], help="embedding(s): semp cnnmp lstm sa")
-    train.add_argument("--seeds", type=int, nargs="+", default=[0], help="seed(s); each (embedding, seed) is a run")
+    train.add_argument(
+        "--seeds", "--seed", type=int, nargs="+", default=[0], help="seed(s); each (embedding, seed) is a run"
+    )
     train.add_argument("--preset", default="paper", help="paper (Algorithm 1 as published), fast, smoke")
     train.add_argument("--episodes", type=int, help="override the preset's number of episodes M")
     train.add_argument("--out", help="run folder (config, checkpoint, logs, weights)")

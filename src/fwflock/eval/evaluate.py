@@ -47,10 +47,7 @@ def evaluate_policy(
     count = torch.zeros(episodes, dtype=torch.float64)
     with torch.no_grad():
         for _ in range(steps):
-            if actor is None:
-                a = torch.zeros(episodes, n_followers, 2)
-            else:
-                a = actor(obs.s_e, obs.s_o, obs.s_o_mask)
+            a = torch.zeros(episodes, n_followers, 2) if actor is None else actor(obs.s_e, obs.s_o, obs.s_o_mask)
             res = env.step(a)
             acted = res.acted.to(torch.float64)
             total += (res.reward.total.to(torch.float64) * acted).sum(1)

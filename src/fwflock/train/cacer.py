@@ -42,6 +42,16 @@ class Single(nn.Module):
         return list(self.module.parameters())
 
 
+def _adam(params, lr: float, fused: bool) -> torch.optim.Adam:
+    params = list(params)
+    if fused:
+        try:
+            return torch.optim.Adam(params, lr=lr, fused=True)
+        except RuntimeError:  # no fused kernel for this device/dtype
+            pass
+    return torch.optim.Adam(params, lr=lr, foreach=False)
+
+
 def stack(modules: list[nn.Module]) -> nn.Module:
     """A :class:`Single` for one module, a :class:`~fwflock.nets.Population` for several."""
     return Single(modules[0]) if len(modules) == 1 else Population(modules)
@@ -85,7 +95,8 @@ class Learner:
         lr_actor, lr_critic: Adam learning rates.
         gamma: discount.
         reward_scale: rewards are multiplied by this before the TD error (1 = the paper).
-        compile: ``torch.compile`` the loss computation.
+        compile: ``torch.compile`` the loss computation (forward and backward).
+        fused: use PyTorch's fused Adam kernel (else the per-parameter loop, the eager baseline).
     """
 
     def __init__(
@@ -97,14 +108,14 @@ class Learner:
         gamma: float,
         reward_scale: float = 1.0,
         compile: bool = False,
+        fused: bool = True,
     ) -> None:
         self.size = len(actors)
         self.actor, self.critic = stack(actors), stack(critics)
         self.gamma = gamma
         self.reward_scale = reward_scale
-        kw = {"foreach": True}
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=lr_actor, **kw)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=lr_critic, **kw)
+        self.actor_opt = _adam(self.actor.parameters(), lr_actor, fused)
+        self.critic_opt = _adam(self.critic.parameters(), lr_critic, fused)
         self._losses = torch.compile(losses, dynamic=False) if compile else losses
 
     def act(self, s_e: Tensor, s_o: Tensor, mask: Tensor) -> Tensor:

@@ -1,0 +1,116 @@
+"""PS-CACER training speed: full training steps (act, env step, store, one update of batch 64) per second.
+
+Usage:
+    python benchmarks/train_speed.py [--embeddings semp cnnmp lstm sa] [--populations 1 4] [--steps 150]
+
+For each embedding and population size P it measures, in this run and side by side:
+
+- ``eager``: the straightforward form (eager PyTorch, per-parameter Adam, eager environment);
+- ``engine``: what ``fwflock train --compile`` runs (torch.compile of the environment step and of the
+  loss forward + backward, fused Adam).
+
+A step is one decision step of every run plus one update of every run, so updates/s per run is
+also steps/s. The projection multiplies the time per run-update by the paper's 1.8 M updates.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import statistics
+import sys
+import time
+
+import torch
+
+from fwflock.config import NetConfig, RewardConfig, ScenarioConfig, SimConfig
+from fwflock.train.trainer import PRESETS, Group, Settings
+
+PAPER_UPDATES = 30000 * 60
+
+
+def _group(embedding: str, runs: int, engine: bool) -> Group:
+    cfg = dataclasses.replace(PRESETS["paper"], compile=engine)
+    st = Settings(
+        [embedding], list(range(runs)), "paper", cfg, SimConfig(), ScenarioConfig(), RewardConfig(), NetConfig()
+    )
+    g = Group(embedding, list(range(runs)), st)
+    if not engine:  # the baseline: per-parameter Adam
+        from fwflock.train.cacer import Learner
+
+        lr = g.learner
+        g.learner = Learner(
+            [lr.actor.member(i, g.templates[0]) for i in range(runs)],
+            [lr.critic.member(i, g.templates[1]) for i in range(runs)],
+            cfg.lr_actor,
+            cfg.lr_critic,
+            cfg.gamma,
+            fused=False,
+        )
+    return g
+
+
+def measure(embedding: str, runs: int, engine: bool, steps: int, repeats: int) -> tuple[list[float], float]:
+    """Seconds per step for each repeat, and the warm-up time (compilation included)."""
+    g = _group(embedding, runs, engine)
+    t0 = time.perf_counter()
+    g.begin_episode()
+    k = 0
+    while int(g.replay.size.min()) < 64 + 8:  # fill past learning_starts, then warm up the update
+        g.step(0.1, True, 64, "warm-up")
+        k += 1
+        if k % 60 == 0:
+            g.begin_episode()
+    for _ in range(5):
+        g.step(0.1, True, 64, "warm-up")
+    warm = time.perf_counter() - t0
+    out = []
+    for _ in range(repeats):
+        g.begin_episode()
+        t = time.perf_counter()
+        for _ in range(steps):
+            g.step(0.1, True, 64, "bench")
+        out.append((time.perf_counter() - t) / steps)
+    return out, warm
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--embeddings", nargs="+", default=["semp", "cnnmp", "lstm", "sa"])
+    p.add_argument("--populations", type=int, nargs="+", default=[1, 4], help="runs per population P")
+    p.add_argument("--steps", type=int, default=60, help="timed steps per repeat (one episode = 60)")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--threads", type=int, default=1)
+    args = p.parse_args(argv)
+    if min(args.populations) < 1 or args.steps < 1 or args.repeats < 1 or args.threads < 1:
+        print("train_speed: --populations, --steps, --repeats and --threads must be >= 1", file=sys.stderr)
+        return 2
+    torch.set_num_threads(args.threads)
+    print(
+        f"# PS-CACER step = act + env step + store + update (batch 64), n = 3..10 followers, {args.threads} thread(s)"
+    )
+    print(f"# torch {torch.__version__}; ms per step, median [min-max] of {args.repeats} x {args.steps} steps\n")
+    cols = ["embedding", "P", "engine", "ms/step", "ms per run-update", "updates/s per run", "vs eager"]
+    cols += ["paper run (1.8 M)", "warm-up s"]
+    print("| " + " | ".join(cols) + " |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for emb in args.embeddings:
+        for runs in args.populations:
+            base = None
+            for engine in (False, True):
+                ts, warm = measure(emb, runs, engine, args.steps, args.repeats)
+                med = statistics.median(ts)
+                per_run = med / runs
+                base = per_run if base is None else base
+                hours = PAPER_UPDATES * per_run / 3600
+                print(
+                    f"| {emb} | {runs} | {'engine' if engine else 'eager'} | {med * 1e3:.2f} "
+                    f"[{min(ts) * 1e3:.2f}-{max(ts) * 1e3:.2f}] | {per_run * 1e3:.2f} | {1 / per_run:.0f} "
+                    f"| {base / per_run:.2f}x | {hours:.2f} h | {warm:.0f} |",
+                    flush=True,
+                )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
