@@ -47,6 +47,12 @@ class SEMP(Embedding):
         self.se1 = SqueezeExcitation(c1, cfg.se_reduction) if self.use_se else None
         self.se2 = SqueezeExcitation(c2, cfg.se_reduction) if self.use_se else None
         self.out_dim = c2
+        # ReLU features are >= 0, so zeroing padded rows before a plain max is an exact masked max
+        # (0 when no follower is present). The max is taken by argmax + gather, whose backward is
+        # one scatter (the gradient goes to the arg max, as in any max-pooling layer); amax's
+        # tie-splitting backward compiles to a kernel several times slower on CPU (eager keeps amax,
+        # which is faster there; the two differ only in how a tie's gradient is shared).
+        self._nonneg = cfg.conv_activation in ("relu", "sigmoid")
 
     def forward(self, s_o: Tensor, mask: Tensor) -> Tensor:
         x = s_o.masked_fill(~mask.unsqueeze(-1), 0.0)  # padded rows can hold anything, even NaN
@@ -56,6 +62,12 @@ class SEMP(Embedding):
         h = self.act(self.conv2(h))  # [B, J, C2]
         if self.se2 is not None:
             h = self.se2(h, mask)
+        if self._nonneg and h.shape[-2] > 0:
+            h = h * mask.unsqueeze(-1).to(h.dtype)
+            if not torch.compiler.is_compiling():
+                return h.amax(-2)  # MaxPooling over followers + Flatten (eager: amax is fastest)
+            arg = h.detach().argmax(-2, keepdim=True)  # [B, 1, C2]
+            return torch.gather(h, -2, arg).squeeze(-2)  # the same max, compile-friendly backward
         return masked_max(h, mask)  # MaxPooling over followers + Flatten, [B, C2]
 
 
