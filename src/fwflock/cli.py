@@ -152,6 +152,16 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_set(parser: argparse.ArgumentParser, configs: str) -> None:
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"override any {configs} field, e.g. --set noise_xy=0 (repeatable)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fwflock", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -164,13 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--leader", default="random", help="leader model (random, straight, schedule)")
     fly.add_argument("--controller", choices=FLY_CONTROLLERS, default="random", help="follower controller")
     fly.add_argument("--out", default="runs/fly", help="output folder")
-    fly.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override any SimConfig/ScenarioConfig/RewardConfig field, e.g. --set noise_xy=0",
-    )
+    _add_set(fly, "SimConfig/ScenarioConfig/RewardConfig")
     fly.set_defaults(func=_cmd_fly)
     train = sub.add_parser("train", help="train PS-CACER (Algorithm 1); several seeds/embeddings train in lockstep")
     train.add_argument("--embedding", nargs="+", default=["semp"], help="embedding(s): semp cnnmp lstm sa")
@@ -184,13 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
     train.add_argument("--compile", action="store_true", help="torch.compile the env step and the update")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
-    train.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override any TrainConfig/NetConfig/SimConfig/ScenarioConfig/RewardConfig field",
-    )
+    _add_set(train, "TrainConfig/NetConfig/SimConfig/ScenarioConfig/RewardConfig")
     train.set_defaults(func=_cmd_train)
     nets = sub.add_parser("nets", help="list the set embeddings with the actor's and critic's parameter counts")
     nets.add_argument("--embedding", nargs="+", help="embeddings to list (default: all registered)")

@@ -117,7 +117,7 @@ class Flock:
         leader: a :class:`Leader` instance; default ``make_leader(scenario.leader)``.
         device: torch device for every tensor.
         seed: seed of the flock's own generator; None draws one from the OS.
-        compile: ``torch.compile`` the RK4 step (faster for large B; costs a one-off compile).
+        compile: ``torch.compile`` eqs. (4)-(5) and the RK4 step (faster; costs a one-off compile).
     """
 
     def __init__(

@@ -38,9 +38,6 @@ class Single(nn.Module):
         assert i == 0
         return self.module
 
-    def run_params(self) -> list[Tensor]:
-        return list(self.module.parameters())
-
 
 def _adam(params, lr: float, fused: bool) -> torch.optim.Adam:
     params = list(params)

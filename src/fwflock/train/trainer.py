@@ -256,12 +256,7 @@ def _plain(sd: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
 
 def _opt_state(d: dict) -> dict:
     """Optimizer state as torch expects it after a round trip through the checkpoint format."""
-    groups = d.get("param_groups", [])
-    groups = [groups[k] for k in sorted(groups)] if isinstance(groups, dict) else groups
-    for g in groups:
-        if isinstance(g.get("params"), dict):
-            g["params"] = [g["params"][k] for k in sorted(g["params"])]
-    return {"state": d.get("state", {}), "param_groups": groups}
+    return {"state": d.get("state", {}), "param_groups": d["param_groups"]}
 
 
 class Trainer:
