@@ -38,6 +38,7 @@ def test_short_run_beats_untrained_policy_on_held_out_seeds(tmp_path):
         r_u = evaluate_policy(untrained, n, episodes=100, steps=60, seed=held_out).reward
         diff = r_t - r_u  # paired: both policies fly the same 100 flocks and leader paths
         gain, se = float(diff.mean()), float(diff.std() / 100**0.5)
+        print(f"n={n}: trained {r_t.mean():.1f}, untrained {r_u.mean():.1f}, gain {gain:.1f} (paired se {se:.2f})")
         assert gain > 3 * se and gain > 0.05 * float(-r_u.mean()), (
             f"n={n}: trained {r_t.mean():.1f} vs untrained {r_u.mean():.1f} (paired se {se:.2f})"
         )
