@@ -169,3 +169,13 @@ def test_nan_stops_the_run_naming_the_step_and_keeps_the_checkpoint(tmp_path):
     good = Trainer.resume(tmp_path / "run", progress=False)
     assert good.episode >= 1
     assert all(bool(torch.isfinite(p).all()) for p in good.groups[0].learner.actor.parameters())
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_smoke_run_on_cuda_resumes(tmp_path):
+    st = _settings(episodes=4)
+    st.device = "cuda"
+    tr = Trainer.create(st, tmp_path / "run", progress=False)
+    assert tr.train() == "done"
+    again = Trainer.resume(tmp_path / "run", progress=False, episodes=6)
+    assert again.train() == "done" and again.episode == 6

@@ -25,7 +25,7 @@ class CheckpointError(Exception):
 
 def _flatten(obj: Any, prefix: str, tensors: dict[str, torch.Tensor], meta: dict[str, Any]) -> None:
     if isinstance(obj, torch.Tensor):
-        tensors[prefix] = obj.detach().contiguous().clone()
+        tensors[prefix] = obj.detach().cpu().contiguous().clone()
     elif isinstance(obj, dict):
         if not obj:
             meta[prefix] = {}

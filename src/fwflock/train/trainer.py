@@ -157,24 +157,25 @@ class Group:
         self.high = self.env.flock.action_high
         self.learning_starts = cfg.learning_starts
         self.obs = None
+        self.device = dev
         w = cfg.window
-        self.win_reward = torch.zeros(self.size, w, dtype=torch.float64)  # per-episode sums, ring
-        self.win_steps = torch.zeros(self.size, w, dtype=torch.float64)
-        self.win_coll = torch.zeros(self.size, w, dtype=torch.float64)
+        self.win_reward = torch.zeros(self.size, w, dtype=torch.float64, device=dev)  # per-episode sums, ring
+        self.win_steps = torch.zeros(self.size, w, dtype=torch.float64, device=dev)
+        self.win_coll = torch.zeros(self.size, w, dtype=torch.float64, device=dev)
         self.reset_episode_stats()
         self.reset_log_stats()
 
     def reset_episode_stats(self) -> None:
-        p = self.size
-        self.ep_reward = torch.zeros(p, dtype=torch.float64)
-        self.ep_steps = torch.zeros(p, dtype=torch.float64)
-        self.ep_coll = torch.zeros(p, dtype=torch.float64)
+        p, dev = self.size, self.device
+        self.ep_reward = torch.zeros(p, dtype=torch.float64, device=dev)
+        self.ep_steps = torch.zeros(p, dtype=torch.float64, device=dev)
+        self.ep_coll = torch.zeros(p, dtype=torch.float64, device=dev)
 
     def reset_log_stats(self) -> None:
-        p = self.size
-        self.log_closs = torch.zeros(p, dtype=torch.float64)
-        self.log_aloss = torch.zeros(p, dtype=torch.float64)
-        self.log_pos = torch.zeros(p, dtype=torch.float64)
+        p, dev = self.size, self.device
+        self.log_closs = torch.zeros(p, dtype=torch.float64, device=dev)
+        self.log_aloss = torch.zeros(p, dtype=torch.float64, device=dev)
+        self.log_pos = torch.zeros(p, dtype=torch.float64, device=dev)
         self.log_updates = 0
 
     def begin_episode(self) -> None:
@@ -251,7 +252,7 @@ class Group:
 
 
 def _plain(sd: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-    return {k: v.detach().contiguous().clone() for k, v in sd.items()}
+    return {k: v.detach().cpu().contiguous().clone() for k, v in sd.items()}
 
 
 def _opt_state(d: dict) -> dict:
