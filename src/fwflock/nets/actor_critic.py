@@ -16,7 +16,7 @@ from torch import Tensor, nn
 
 from fwflock.config import NetConfig, RewardConfig, SimConfig
 from fwflock.mdp.observation import S_E_DIM, S_O_DIM
-from fwflock.nets.base import activation, build_embedding
+from fwflock.nets.base import Dense, activation, build_embedding
 from fwflock.nets.normalize import ObsNormalizer
 
 
@@ -33,15 +33,15 @@ class FlockNet(nn.Module):
         super().__init__()
         self.cfg = cfg = cfg or NetConfig()
         self.normalizer = ObsNormalizer(sim, reward)
-        self.se_layer = nn.Sequential(nn.Linear(S_E_DIM, cfg.se_hidden), nn.ReLU())
+        self.se_layer = nn.Sequential(Dense(S_E_DIM, cfg.se_hidden), nn.ReLU())
         self.embedding = build_embedding(cfg, S_O_DIM)
         layers: list[nn.Module] = []
         width = cfg.se_hidden + self.embedding.out_dim  # Merge (concatenate)
         for w, act in zip(cfg.trunk, cfg.trunk_activations):
-            layers += [nn.Linear(width, w), activation(act)]
+            layers += [Dense(width, w), activation(act)]
             width = w
         self.trunk = nn.Sequential(*layers)
-        self.head = nn.Linear(width, out_dim)
+        self.head = Dense(width, out_dim)
 
     def features(self, s_e: Tensor, s_o: Tensor, mask: Tensor) -> Tensor:
         lead = s_e.shape[:-1]

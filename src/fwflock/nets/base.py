@@ -54,6 +54,25 @@ class Embedding(nn.Module):
         raise NotImplementedError
 
 
+class Dense(nn.Linear):
+    """``nn.Linear`` that also runs with stacked weights, for populations.
+
+    With the usual ``weight [out, in]`` it is ``nn.Linear``. When a population swaps in stacked
+    ``weight [P, out, in]`` and ``bias [P, out]`` (see :class:`~fwflock.nets.Population`), the input's
+    leading dimensions must start with P (``[P, ..., in]``, or ``[P*M, ..., in]`` flattened with P
+    outermost) and each copy's slice is multiplied by its own weights in one batched matmul.
+    """
+
+    def forward(self, x: Tensor) -> Tensor:
+        w = self.weight
+        if w.dim() == 2:
+            return torch.nn.functional.linear(x, w, self.bias)
+        p = w.shape[0]
+        flat = x.reshape(p, -1, x.shape[-1])  # [P, M, in]
+        y = torch.baddbmm(self.bias.unsqueeze(1), flat, w.transpose(1, 2))  # [P, M, out]
+        return y.reshape(*x.shape[:-1], w.shape[1])
+
+
 def activation(name: str) -> nn.Module:
     """An activation module by name (see ``fwflock.config.ACTIVATIONS``)."""
     return {
@@ -69,7 +88,7 @@ def mlp(in_dim: int, widths: tuple[int, ...], last_relu: bool) -> nn.Sequential:
     """Dense layers with ReLU between them (and after the last one if ``last_relu``)."""
     layers: list[nn.Module] = []
     for k, w in enumerate(widths):
-        layers.append(nn.Linear(in_dim, w))
+        layers.append(Dense(in_dim, w))
         if k < len(widths) - 1 or last_relu:
             layers.append(nn.ReLU())
         in_dim = w

@@ -3,8 +3,8 @@
 The other followers are fed one per step in reverse order of their distance to the ego follower:
 farthest first, nearest last; the final hidden state (64 cells) is the embedding. Padded rows are
 sorted first and skipped by a masked update, so they never touch the state. The cell is written
-out with two ``nn.Linear`` layers (the same gates as ``nn.LSTMCell``; a test checks it) so that it
-runs under ``torch.func.vmap`` for population training.
+out with two dense layers (the same gates as ``nn.LSTMCell``; a test checks it) so that it runs
+with stacked weights for population training.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import torch
 from torch import Tensor, nn
 
 from fwflock.config import NetConfig
-from fwflock.nets.base import Embedding, register_embedding
+from fwflock.nets.base import Dense, Embedding, register_embedding
 
 
 class LSTMCell(nn.Module):
@@ -22,8 +22,8 @@ class LSTMCell(nn.Module):
     def __init__(self, in_dim: int, hidden: int) -> None:
         super().__init__()
         self.hidden = hidden
-        self.ih = nn.Linear(in_dim, 4 * hidden)
-        self.hh = nn.Linear(hidden, 4 * hidden)
+        self.ih = Dense(in_dim, 4 * hidden)
+        self.hh = Dense(hidden, 4 * hidden)
 
     def forward(self, x: Tensor, h: Tensor, c: Tensor) -> tuple[Tensor, Tensor]:
         i, f, g, o = (self.ih(x) + self.hh(h)).chunk(4, dim=-1)

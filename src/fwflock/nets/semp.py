@@ -14,7 +14,7 @@ import torch
 from torch import Tensor, nn
 
 from fwflock.config import NetConfig
-from fwflock.nets.base import Embedding, activation, masked_max, masked_mean, register_embedding
+from fwflock.nets.base import Dense, Embedding, activation, masked_max, masked_mean, register_embedding
 
 
 class SqueezeExcitation(nn.Module):
@@ -23,8 +23,8 @@ class SqueezeExcitation(nn.Module):
     def __init__(self, channels: int, reduction: int) -> None:
         super().__init__()
         hidden = max(1, channels // reduction)
-        self.fc1 = nn.Linear(channels, hidden)  # excitation, ReLU
-        self.fc2 = nn.Linear(hidden, channels)  # excitation, sigmoid
+        self.fc1 = Dense(channels, hidden)  # excitation, ReLU
+        self.fc2 = Dense(hidden, channels)  # excitation, sigmoid
 
     def forward(self, x: Tensor, mask: Tensor) -> Tensor:
         z = masked_mean(x, mask)  # squeeze: GlobalAvgPooling over the followers present, [B, C]
@@ -41,8 +41,8 @@ class SEMP(Embedding):
     def __init__(self, cfg: NetConfig, in_dim: int = 5) -> None:
         super().__init__(cfg, in_dim)
         c1, c2 = cfg.conv_channels
-        self.conv1 = nn.Linear(in_dim, c1)  # Conv1: kernel = stride = len(s_j^o)
-        self.conv2 = nn.Linear(c1, c2)  # Conv2: kernel = stride = Conv1's filters
+        self.conv1 = Dense(in_dim, c1)  # Conv1: kernel = stride = len(s_j^o)
+        self.conv2 = Dense(c1, c2)  # Conv2: kernel = stride = Conv1's filters
         self.act = activation(cfg.conv_activation)
         self.se1 = SqueezeExcitation(c1, cfg.se_reduction) if self.use_se else None
         self.se2 = SqueezeExcitation(c2, cfg.se_reduction) if self.use_se else None
