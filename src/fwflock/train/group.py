@@ -1,0 +1,144 @@
+"""The runs of one embedding, trained in lockstep: stacked networks, one batched env, replay."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import torch
+
+from fwflock.mdp.env import FlockEnv
+from fwflock.nets import Actor, Critic
+from fwflock.train.cacer import Learner
+from fwflock.train.replay import ReplayBuffer
+from fwflock.train.settings import Settings, TrainingError, env_seed, run_name
+
+
+class Group:
+    """The runs of one embedding: stacked networks, a batched env (one flock per run), replay."""
+
+    def __init__(self, embedding: str, seeds: list[int], st: Settings) -> None:
+        self.embedding, self.seeds, self.size = embedding, seeds, len(seeds)
+        dev = torch.device(st.device)
+        cfg = st.train
+        scenario = dataclasses.replace(st.scenario, max_steps=cfg.steps)
+        self.env = FlockEnv(
+            self.size, st.sim, scenario, st.reward, device=dev, seed=env_seed(seeds), compile=cfg.compile
+        )
+        net_cfg = dataclasses.replace(st.net, embedding=embedding)
+        actors, critics = [], []
+        for s in seeds:  # one network pair per run, each initialised from its own seed
+            with torch.random.fork_rng(devices=[]):
+                torch.manual_seed(s)
+                actors.append(Actor(net_cfg, st.sim, st.reward).to(dev))
+                critics.append(Critic(net_cfg, st.sim, st.reward).to(dev))
+        self.templates = (actors[0], critics[0])
+        self.learner = Learner(
+            actors, critics, cfg.lr_actor, cfg.lr_critic, cfg.gamma, reward_scale=cfg.reward_scale, compile=cfg.compile
+        )
+        self.replay = ReplayBuffer(self.size, cfg.buffer_size, self.env.n_slots - 1, device=dev)
+        self.gens = [torch.Generator(device=dev).manual_seed(s + 7_777_777) for s in seeds]
+        self.high = self.env.flock.action_high
+        self.learning_starts = cfg.learning_starts
+        self.obs = None
+        self.device = dev
+        w = cfg.window
+        self.win_reward = torch.zeros(self.size, w, dtype=torch.float64, device=dev)  # per-episode sums, ring
+        self.win_steps = torch.zeros(self.size, w, dtype=torch.float64, device=dev)
+        self.win_coll = torch.zeros(self.size, w, dtype=torch.float64, device=dev)
+        self.reset_episode_stats()
+        self.reset_log_stats()
+
+    def reset_episode_stats(self) -> None:
+        p, dev = self.size, self.device
+        self.ep_reward = torch.zeros(p, dtype=torch.float64, device=dev)
+        self.ep_steps = torch.zeros(p, dtype=torch.float64, device=dev)
+        self.ep_coll = torch.zeros(p, dtype=torch.float64, device=dev)
+
+    def reset_log_stats(self) -> None:
+        p, dev = self.size, self.device
+        self.log_closs = torch.zeros(p, dtype=torch.float64, device=dev)
+        self.log_aloss = torch.zeros(p, dtype=torch.float64, device=dev)
+        self.log_pos = torch.zeros(p, dtype=torch.float64, device=dev)
+        self.log_updates = 0
+
+    def begin_episode(self) -> None:
+        self.obs = self.env.reset()  # n drawn from [min_followers, max_followers] per flock
+        self.reset_episode_stats()
+
+    def step(self, sigma: float, update: bool, batch_size: int, where: str) -> bool:
+        """One decision step for every run of the group; returns True if an update ran."""
+        obs = self.obs
+        a = self.learner.act(obs.s_e, obs.s_o, obs.s_o_mask)  # [P, N, 2]
+        n = a.shape[1]
+        noise = torch.stack([torch.randn(n, 2, generator=g, device=a.device) for g in self.gens])
+        a = torch.maximum(torch.minimum(a + sigma * self.high * noise, self.high), -self.high)  # executed actions
+        res = self.env.step(a)
+        nxt = res.next_obs
+        self.replay.add(
+            res.acted, obs.s_e, obs.s_o, obs.s_o_mask, a, res.reward.total, nxt.s_e, nxt.s_o, nxt.s_o_mask
+        )  # Algorithm 1, line 14: every follower's tuple goes into the shared memory
+        acted = res.acted.to(torch.float64)
+        self.ep_reward += (res.reward.total.to(torch.float64) * acted).sum(1)
+        self.ep_steps += acted.sum(1)
+        self.ep_coll += (res.reward.collided.to(torch.float64) * acted).sum(1)
+        self.obs = res.obs
+        if not update or int(self.replay.size.min()) < self.learning_starts:
+            return False
+        stats = self.learner.update(self.replay.sample(batch_size, self.gens))
+        cl, al = stats.critic_loss.to(torch.float64), stats.actor_loss.to(torch.float64)
+        if not bool(torch.isfinite(cl).all() & torch.isfinite(al).all()):
+            bad = int((~(torch.isfinite(cl) & torch.isfinite(al))).nonzero()[0])
+            raise TrainingError(f"non-finite loss in run {run_name(self.embedding, self.seeds[bad])} at {where}")
+        self.log_closs += cl
+        self.log_aloss += al
+        self.log_pos += stats.positive_fraction.to(torch.float64)
+        self.log_updates += 1
+        return True
+
+    def end_episode(self, episode: int) -> None:
+        k = episode % self.win_reward.shape[1]
+        self.win_reward[:, k] = self.ep_reward
+        self.win_steps[:, k] = self.ep_steps
+        self.win_coll[:, k] = self.ep_coll
+
+    def window_metrics(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per run: G_Avg (eq. 9, reward per follower-step) and collision rate [%] over the window."""
+        steps = self.win_steps.sum(1).clamp(min=1)
+        return self.win_reward.sum(1) / steps, 100 * self.win_coll.sum(1) / steps
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "learner": self.learner.state_dict(),
+            "replay": self.replay.state_dict(),
+            "env_generator": self.env.flock.generator.get_state(),
+            "run_generators": {str(i): g.get_state() for i, g in enumerate(self.gens)},
+            "window": {"reward": self.win_reward, "steps": self.win_steps, "coll": self.win_coll},
+        }
+
+    def load_state_dict(self, st: dict[str, Any]) -> None:
+        lr = st["learner"]
+        self.learner.actor.load_state_dict(lr["actor"])
+        self.learner.critic.load_state_dict(lr["critic"])
+        self.learner.actor_opt.load_state_dict(_opt_state(lr["actor_opt"]))
+        self.learner.critic_opt.load_state_dict(_opt_state(lr["critic_opt"]))
+        self.replay.load_state_dict(st["replay"])
+        self.env.flock.generator.set_state(st["env_generator"])
+        for i, g in enumerate(self.gens):
+            g.set_state(st["run_generators"][i])
+        for k, attr in (("reward", "win_reward"), ("steps", "win_steps"), ("coll", "win_coll")):
+            getattr(self, attr).copy_(st["window"][k])
+
+    def member_weights(self, i: int) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        actor = self.learner.actor.member(i, self.templates[0])
+        critic = self.learner.critic.member(i, self.templates[1])
+        return _plain(actor.state_dict()), _plain(critic.state_dict())
+
+
+def _plain(sd: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    return {k: v.detach().cpu().contiguous().clone() for k, v in sd.items()}
+
+
+def _opt_state(d: dict) -> dict:
+    """Optimizer state as torch expects it after a round trip through the checkpoint format."""
+    return {"state": d.get("state", {}), "param_groups": d["param_groups"]}

@@ -1,0 +1,105 @@
+"""What a training run is built from: presets, the resolved settings saved as config.json, names."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+from fwflock.config import NetConfig, RewardConfig, ScenarioConfig, SimConfig, TrainConfig
+
+FORMAT_VERSION = 1
+
+PRESETS: dict[str, TrainConfig] = {
+    # The paper's protocol, unchanged (Sec. IV-A): 30000 episodes x 60 steps, one update per step.
+    "paper": TrainConfig(),
+    # Fewer, larger updates: a minibatch of 256 every 4 steps (same samples seen per step as the
+    # paper, a quarter of the updates). Not the paper's algorithm schedule; report it separately.
+    "fast": TrainConfig(batch_size=256, update_every=4, learning_starts=256),
+    # A few seconds, for tests and smoke checks.
+    "smoke": TrainConfig(
+        episodes=6,
+        steps=10,
+        buffer_size=2000,
+        batch_size=32,
+        learning_starts=32,
+        sigma_episodes=4,
+        window=3,
+        log_every=1,
+        checkpoint_every=2,
+    ),
+}
+
+
+class TrainingError(RuntimeError):
+    """Training stopped because a loss or weight became non-finite. The message is one line."""
+
+
+def sigma_at(cfg: TrainConfig, episode: int) -> float:
+    """Exploration std at ``episode``: exponential from sigma_start to sigma_end, then constant."""
+    if episode >= cfg.sigma_episodes or cfg.sigma_start == cfg.sigma_end:
+        return cfg.sigma_end
+    if cfg.sigma_end == 0:
+        return cfg.sigma_start * (1 - episode / cfg.sigma_episodes)  # exp cannot reach 0; linear then
+    return cfg.sigma_start * (cfg.sigma_end / cfg.sigma_start) ** (episode / cfg.sigma_episodes)
+
+
+def run_name(embedding: str, seed: int) -> str:
+    return f"{embedding}__seed{seed}"
+
+
+def env_seed(seeds: list[int]) -> int:
+    """The shared environment seed of a group, a deterministic function of its runs' seeds."""
+    out = 0
+    for s in seeds:
+        out = (out * 1_000_003 + s + 1) % 2**62
+    return out
+
+
+@dataclass
+class Settings:
+    """Everything a run is built from (saved as config.json)."""
+
+    embeddings: list[str]
+    seeds: list[int]
+    preset: str
+    train: TrainConfig
+    sim: SimConfig
+    scenario: ScenarioConfig
+    reward: RewardConfig
+    net: NetConfig
+    device: str = "cpu"
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "format": FORMAT_VERSION,
+            "embeddings": self.embeddings,
+            "seeds": self.seeds,
+            "preset": self.preset,
+            "device": self.device,
+            "train": dataclasses.asdict(self.train),
+            "sim": dataclasses.asdict(self.sim),
+            "scenario": dataclasses.asdict(self.scenario),
+            "reward": dataclasses.asdict(self.reward),
+            "net": dataclasses.asdict(self.net),
+            "torch": torch.__version__,
+        }
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> Settings:
+        def tup(x: dict) -> dict:
+            return {k: tuple(v) if isinstance(v, list) else v for k, v in x.items()}
+
+        return cls(
+            embeddings=list(d["embeddings"]),
+            seeds=[int(s) for s in d["seeds"]],
+            preset=d["preset"],
+            train=TrainConfig(**d["train"]),
+            sim=SimConfig(**d["sim"]),
+            scenario=ScenarioConfig(**d["scenario"]),
+            reward=RewardConfig(**d["reward"]),
+            net=NetConfig(**tup(d["net"])),
+            device=d.get("device", "cpu"),
+        )
