@@ -2,10 +2,10 @@
 
 Conv1's filter spans exactly one follower's 5 features with stride 5, and Conv2's filter spans
 Conv1's channels, so each convolution is one dense layer applied to every follower with shared
-weights; we implement them as ``nn.Linear`` over the last axis (a test checks the equivalence with
-``nn.Conv1d``). Each is followed by a Squeeze-and-Excitation block (Hu et al., CVPR 2018) whose
-squeeze is the mean over the followers present. Max-pooling over followers then gives an output
-that is independent of the number and order of followers.
+weights; we implement them as dense layers over the last axis (``Dense``, an ``nn.Linear``; a
+test checks the equivalence with ``nn.Conv1d``). Each is followed by a Squeeze-and-Excitation
+block (Hu et al., CVPR 2018) whose squeeze is the mean over the followers present. Max-pooling
+over followers then gives an output that is independent of the number and order of followers.
 """
 
 from __future__ import annotations
