@@ -102,3 +102,9 @@ def test_train_cli_rejects_bad_input(tmp_path, capsys):
         assert main(["train", "--out", str(tmp_path / "x"), "--no-progress", *args]) == 2
         err = capsys.readouterr().err.strip()
         assert needle in err and len(err.splitlines()) == 1
+
+
+def test_resume_rejects_settings_it_would_ignore(tmp_path, reference, capsys):
+    assert main(["train", "--resume", str(reference), "--embedding", "sa", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "drop --embedding" in err and len(err.splitlines()) == 1

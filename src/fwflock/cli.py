@@ -103,11 +103,31 @@ def _cmd_train(args: argparse.Namespace) -> int:
     torch.use_deterministic_algorithms(True, warn_only=True)
     try:
         if args.resume:
+            given = [
+                flag
+                for flag, val in (
+                    ("--embedding", args.embedding),
+                    ("--seeds", args.seeds),
+                    ("--preset", args.preset),
+                    ("--set", args.set or None),
+                    ("--compile", args.compile or None),
+                    ("--out", args.out),
+                )
+                if val is not None
+            ]
+            if given:
+                raise ConfigError(
+                    f"--resume rebuilds the run from its config.json; drop {', '.join(given)} "
+                    "(only --episodes may change, to extend it)"
+                )
             trainer = Trainer.resume(args.resume, progress=not args.no_progress, episodes=args.episodes)
             out = Path(args.resume)
         else:
             if args.out is None:
                 raise ConfigError("--out is required (or --resume RUN_DIR)")
+            args.embedding = args.embedding or ["semp"]
+            args.seeds = args.seeds if args.seeds is not None else [0]
+            args.preset = args.preset or "paper"
             if args.preset not in PRESETS:
                 raise ConfigError(f"--preset must be one of {sorted(PRESETS)} (got {args.preset!r})")
             train_fields = {f.name for f in dataclasses.fields(TrainConfig)}
@@ -177,11 +197,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_set(fly, "SimConfig/ScenarioConfig/RewardConfig")
     fly.set_defaults(func=_cmd_fly)
     train = sub.add_parser("train", help="train PS-CACER (Algorithm 1); several seeds/embeddings train in lockstep")
-    train.add_argument("--embedding", nargs="+", default=["semp"], help="embedding(s): semp cnnmp lstm sa")
+    train.add_argument("--embedding", nargs="+", help="embedding(s): semp cnnmp lstm sa (default semp)")
     train.add_argument(
-        "--seeds", "--seed", type=int, nargs="+", default=[0], help="seed(s); each (embedding, seed) is a run"
+        "--seeds", "--seed", type=int, nargs="+", help="seed(s), default 0; each (embedding, seed) is a run"
     )
-    train.add_argument("--preset", default="paper", help="paper (Algorithm 1 as published), fast, smoke")
+    train.add_argument("--preset", help="paper (default; Algorithm 1 as published), fast, smoke")
     train.add_argument("--episodes", type=int, help="override the preset's number of episodes M")
     train.add_argument("--out", help="run folder (config, checkpoint, logs, weights)")
     train.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its checkpoint")
