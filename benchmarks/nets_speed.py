@@ -14,26 +14,14 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-import time
 
 import torch
 
 from fwflock.config import NetConfig
 from fwflock.nets import EMBEDDINGS, Actor, Critic, Population, parameter_count
+from timing import seconds_per_call
 
 PAPER_ORDER = ["semp", "cnnmp", "lstm", "sa"]  # Table II, ours first
-
-
-def _time(fn, iters: int, repeats: int) -> list[float]:
-    for _ in range(3):
-        fn()
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(iters):
-            fn()
-        out.append((time.perf_counter() - t0) / iters)
-    return out
 
 
 def _inputs(lead: tuple[int, ...], batch: int, others: int, seed: int = 0):
@@ -85,9 +73,11 @@ def main(argv: list[str] | None = None) -> int:
         cfg = NetConfig(embedding=name)
         actor, critic = Actor(cfg), Critic(cfg)
         pop = Population([Critic(cfg) for _ in range(args.population)])
-        t_c = _time(_fwd_bwd(critic, single), args.iters, args.repeats)
-        t_a = _time(_fwd_bwd(actor, single), args.iters, args.repeats)
-        t_p = [t / args.population for t in _time(_fwd_bwd(pop, stacked), args.iters, args.repeats)]
+        t_c = seconds_per_call(_fwd_bwd(critic, single), args.iters, args.repeats, warmup=3)
+        t_a = seconds_per_call(_fwd_bwd(actor, single), args.iters, args.repeats, warmup=3)
+        t_p = [
+            t / args.population for t in seconds_per_call(_fwd_bwd(pop, stacked), args.iters, args.repeats, warmup=3)
+        ]
         speedup = statistics.median(t_c) / statistics.median(t_p)
         print(
             f"| {name} | {parameter_count(critic.embedding)} | {parameter_count(actor)} | {parameter_count(critic)} "

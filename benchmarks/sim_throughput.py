@@ -15,25 +15,12 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-import time
 import warnings
 
 import torch
 
 from fwflock import FlockEnv, ScenarioConfig
-
-
-def _time_steps(step, steps: int, repeats: int) -> list[float]:
-    """Seconds per step for each repeat, after two warm-up steps."""
-    step()
-    step()
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            step()
-        out.append((time.perf_counter() - t0) / steps)
-    return out
+from timing import seconds_per_call
 
 
 def _steps_for(batch: int) -> int:
@@ -53,7 +40,7 @@ def bench_fwflock(batch: int, n: int, compile: bool, repeats: int, seed: int = 0
         env.step(actions[k[0] % 8])
         k[0] += 1
 
-    return _time_steps(step, _steps_for(batch), repeats)
+    return seconds_per_call(step, _steps_for(batch), repeats, warmup=2)
 
 
 def bench_vmas(batch: int, n_agents: int, repeats: int, seed: int = 0) -> list[float] | None:
@@ -75,7 +62,7 @@ def bench_vmas(batch: int, n_agents: int, repeats: int, seed: int = 0) -> list[f
         env.step(actions[k[0] % 4])
         k[0] += 1
 
-    return _time_steps(step, max(2, _steps_for(batch) // 10), max(2, repeats // 2))
+    return seconds_per_call(step, max(2, _steps_for(batch) // 10), max(2, repeats // 2), warmup=2)
 
 
 def main(argv: list[str] | None = None) -> int:

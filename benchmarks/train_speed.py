@@ -57,19 +57,19 @@ def measure(embedding: str, runs: int, engine: bool, steps: int, repeats: int) -
     g.begin_episode()
     k = 0
     while int(g.replay.size.min()) < 64 + 8:  # fill past learning_starts, then warm up the update
-        g.step(0.1, True, 64, "warm-up")
+        g.step(0.1, True, 64)
         k += 1
         if k % 60 == 0:
             g.begin_episode()
     for _ in range(5):
-        g.step(0.1, True, 64, "warm-up")
+        g.step(0.1, True, 64)
     warm = time.perf_counter() - t0
     out = []
     for _ in range(repeats):
         g.begin_episode()
         t = time.perf_counter()
         for _ in range(steps):
-            g.step(0.1, True, 64, "bench")
+            g.step(0.1, True, 64)
         out.append((time.perf_counter() - t) / steps)
     return out, warm
 

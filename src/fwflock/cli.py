@@ -78,8 +78,7 @@ def _cmd_nets(args: argparse.Namespace) -> int:
 
     names = args.embedding or sorted(EMBEDDINGS)
     for n in names:
-        if n not in EMBEDDINGS:
-            raise ConfigError(f"--embedding must be one of {sorted(EMBEDDINGS)} (got {n!r})")
+        EMBEDDINGS.lookup(n, "--embedding")
     print("| embedding | output dim | embedding params | actor params | critic params |")
     print("|---|---|---|---|---|")
     for n in names:

@@ -14,29 +14,25 @@ from collections.abc import Callable
 import torch
 from torch import Tensor, nn
 
-from fwflock.config import ConfigError, NetConfig
+from fwflock.config import NetConfig
+from fwflock.registry import Registry
 
-EMBEDDINGS: dict[str, type[Embedding]] = {}
+EMBEDDINGS: Registry[Embedding] = Registry("embedding")
 
 
 def register_embedding(name: str) -> Callable[[type[Embedding]], type[Embedding]]:
     """Class decorator that makes an embedding available under ``name`` (``--embedding name``)."""
 
     def deco(cls: type[Embedding]) -> type[Embedding]:
-        if name in EMBEDDINGS:
-            raise ValueError(f"embedding {name!r} is already registered")
-        EMBEDDINGS[name] = cls
         cls.name = name
-        return cls
+        return EMBEDDINGS.register(name)(cls)
 
     return deco
 
 
 def build_embedding(cfg: NetConfig, in_dim: int = 5) -> Embedding:
     """Instantiate the embedding ``cfg.embedding``."""
-    if cfg.embedding not in EMBEDDINGS:
-        raise ConfigError(f"NetConfig.embedding must be one of {sorted(EMBEDDINGS)} (got {cfg.embedding!r})")
-    return EMBEDDINGS[cfg.embedding](cfg, in_dim)
+    return EMBEDDINGS.lookup(cfg.embedding, "NetConfig.embedding")(cfg, in_dim)
 
 
 class Embedding(nn.Module):

@@ -14,31 +14,23 @@ import torch
 from torch import Tensor
 
 from fwflock.config import ConfigError
+from fwflock.registry import Registry
 from fwflock.sim.kinematics import V, action_to_setpoint
 
 if TYPE_CHECKING:
     from fwflock.sim.flock import Flock
 
-LEADERS: dict[str, type[Leader]] = {}
+LEADERS: Registry[Leader] = Registry("leader")
 
 
 def register_leader(name: str) -> Callable[[type[Leader]], type[Leader]]:
     """Class decorator that makes a leader available under ``name``."""
-
-    def deco(cls: type[Leader]) -> type[Leader]:
-        if name in LEADERS:
-            raise ValueError(f"leader {name!r} is already registered")
-        LEADERS[name] = cls
-        return cls
-
-    return deco
+    return LEADERS.register(name)
 
 
 def make_leader(name: str, **kwargs) -> Leader:
     """Build a registered leader by name."""
-    if name not in LEADERS:
-        raise ConfigError(f"leader must be one of {sorted(LEADERS)} (got {name!r})")
-    return LEADERS[name](**kwargs)
+    return LEADERS.lookup(name, "leader")(**kwargs)
 
 
 class Leader:

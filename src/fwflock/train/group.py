@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -66,8 +67,11 @@ class Group:
         self.obs = self.env.reset()  # n drawn from [min_followers, max_followers] per flock
         self.reset_episode_stats()
 
-    def step(self, sigma: float, update: bool, batch_size: int, where: str) -> bool:
-        """One decision step for every run of the group; returns True if an update ran."""
+    def step(self, sigma: float, update: bool, batch_size: int, where: Callable[[], str] = lambda: "") -> bool:
+        """One decision step for every run of the group; returns True if an update ran.
+
+        ``where`` describes the step for an error message; it is only called if one is raised.
+        """
         obs = self.obs
         a = self.learner.act(obs.s_e, obs.s_o, obs.s_o_mask)  # [P, N, 2]
         n = a.shape[1]
@@ -89,7 +93,7 @@ class Group:
         cl, al = stats.critic_loss.to(torch.float64), stats.actor_loss.to(torch.float64)
         if not bool(torch.isfinite(cl).all() & torch.isfinite(al).all()):
             bad = int((~(torch.isfinite(cl) & torch.isfinite(al))).nonzero()[0])
-            raise TrainingError(f"non-finite loss in run {run_name(self.embedding, self.seeds[bad])} at {where}")
+            raise TrainingError(f"non-finite loss in run {run_name(self.embedding, self.seeds[bad])} at {where()}")
         self.log_closs += cl
         self.log_aloss += al
         self.log_pos += stats.positive_fraction.to(torch.float64)

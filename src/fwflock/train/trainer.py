@@ -15,6 +15,7 @@ Output folder::
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import signal
@@ -44,8 +45,7 @@ class Trainer:
         self.out = Path(out)
         self.progress = progress
         for e in settings.embeddings:
-            if e not in EMBEDDINGS:
-                raise ConfigError(f"--embedding must be one of {sorted(EMBEDDINGS)} (got {e!r})")
+            EMBEDDINGS.lookup(e, "--embedding")
         if not settings.seeds or len(set(settings.seeds)) != len(settings.seeds):
             raise ConfigError(f"--seeds must be distinct integers (got {settings.seeds})")
         torch.set_num_threads(settings.train.threads)
@@ -160,7 +160,7 @@ class Trainer:
                 for t in range(cfg.steps):
                     self.global_step += 1
                     update = self.global_step % cfg.update_every == 0
-                    where = f"episode {self.episode}, step {t} (global step {self.global_step})"
+                    where = functools.partial(_where, self.episode, t, self.global_step)
                     for g in self.groups:
                         g.step(sigma, update, cfg.batch_size, where)
                 for g in self.groups:
@@ -211,6 +211,10 @@ class Trainer:
                     },
                 )
             g.reset_log_stats()
+
+
+def _where(episode: int, step: int, global_step: int) -> str:
+    return f"episode {episode}, step {step} (global step {global_step})"
 
 
 def _atomic_save(tensors: dict[str, torch.Tensor], path: Path, meta: dict[str, str]) -> None:
