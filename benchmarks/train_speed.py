@@ -5,9 +5,9 @@ Usage:
 
 For each embedding and population size P it measures, in this run and side by side:
 
-- ``eager``: the straightforward form (eager PyTorch, per-parameter Adam, eager environment);
-- ``engine``: what ``fwflock train --compile`` runs (torch.compile of the environment step and of the
-  loss forward + backward, fused Adam).
+- ``eager``: the same code in eager PyTorch (environment, losses, Adam);
+- ``engine``: what ``fwflock train --compile`` runs (torch.compile of the environment step, of the
+  loss forward + backward and of the masked, stacked Adam step).
 
 A step is one decision step of every run plus one update of every run, so updates/s per run is
 also steps/s. The projection multiplies the time per run-update by the paper's 1.8 M updates.
@@ -34,20 +34,7 @@ def _group(embedding: str, runs: int, engine: bool) -> Group:
     st = Settings(
         [embedding], list(range(runs)), "paper", cfg, SimConfig(), ScenarioConfig(), RewardConfig(), NetConfig()
     )
-    g = Group(embedding, list(range(runs)), st)
-    if not engine:  # the baseline: per-parameter Adam
-        from fwflock.train.cacer import Learner
-
-        lr = g.learner
-        g.learner = Learner(
-            [lr.actor.member(i, g.templates[0]) for i in range(runs)],
-            [lr.critic.member(i, g.templates[1]) for i in range(runs)],
-            cfg.lr_actor,
-            cfg.lr_critic,
-            cfg.gamma,
-            fused=False,
-        )
-    return g
+    return Group(embedding, list(range(runs)), st)
 
 
 def measure(embedding: str, runs: int, engine: bool, steps: int, repeats: int) -> tuple[list[float], float]:

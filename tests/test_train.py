@@ -1,3 +1,4 @@
+import copy
 import dataclasses
 import math
 
@@ -7,6 +8,7 @@ import torch
 from fwflock.config import ConfigError, NetConfig, RewardConfig, ScenarioConfig, SimConfig, TrainConfig
 from fwflock.nets import Actor, Critic
 from fwflock.train import PRESETS, Learner, ReplayBuffer, Settings, Trainer, TrainingError, losses, sigma_at, td_errors
+from fwflock.train.optim import StackedAdam
 from fwflock.train.replay import Batch
 
 
@@ -179,3 +181,41 @@ def test_smoke_run_on_cuda_resumes(tmp_path):
     assert tr.train() == "done"
     again = Trainer.resume(tmp_path / "run", progress=False, episodes=6)
     assert again.train() == "done" and again.episode == 6
+
+
+def test_stacked_adam_matches_separate_torch_adams_and_skips_exactly():
+    torch.manual_seed(0)
+    w = [torch.randn(3, 4), torch.randn(3, 4)]  # two runs' weights
+    ref = [torch.nn.Parameter(x.clone()) for x in w]
+    ref_opt = [torch.optim.Adam([p], lr=1e-2, foreach=False) for p in ref]
+    stacked = torch.nn.Parameter(torch.stack(w))
+    opt = StackedAdam([stacked], runs=2, lr=1e-2)
+    grads = [torch.randn(2, 3, 4) for _ in range(6)]
+    actives = [[True, True], [True, False], [False, False], [True, True], [False, True], [True, True]]
+    for g, act in zip(grads, actives):
+        stacked.grad = g.clone()
+        before = stacked.detach().clone()
+        opt.step(active=torch.tensor(act))
+        for k in range(2):
+            if act[k]:  # run k's own Adam sees only the steps it took
+                ref[k].grad = g[k].clone()
+                ref_opt[k].step()
+            else:
+                assert torch.equal(stacked[k], before[k])
+            torch.testing.assert_close(stacked[k], ref[k], rtol=1e-6, atol=1e-7)
+    assert opt.state[stacked]["step"].tolist() == [4.0, 4.0]
+
+
+def test_stacked_adam_one_run_matches_torch_adam():
+    actor, _ = _nets()
+    twin = copy.deepcopy(actor)
+    opt = StackedAdam(actor.parameters(), runs=1, lr=1e-3)
+    ref = torch.optim.Adam(twin.parameters(), lr=1e-3, foreach=False)
+    s_e, s_o, mask = torch.randn(8, 9), torch.randn(8, 4, 5), torch.ones(8, 4, dtype=torch.bool)
+    for _ in range(3):
+        for net, o in ((actor, opt), (twin, ref)):
+            o.zero_grad()
+            net(s_e, s_o, mask).pow(2).sum().backward()
+            o.step()
+    for a, b in zip(actor.parameters(), twin.parameters()):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)

@@ -20,6 +20,7 @@ import torch
 from torch import Tensor, nn
 
 from fwflock.nets.population import Population
+from fwflock.train.optim import StackedAdam
 from fwflock.train.replay import Batch
 
 
@@ -37,16 +38,6 @@ class Single(nn.Module):
     def member(self, i: int, template: nn.Module) -> nn.Module:
         assert i == 0
         return self.module
-
-
-def _adam(params, lr: float, fused: bool) -> torch.optim.Adam:
-    params = list(params)
-    if fused:
-        try:
-            return torch.optim.Adam(params, lr=lr, fused=True)
-        except RuntimeError:  # no fused kernel for this device/dtype
-            pass
-    return torch.optim.Adam(params, lr=lr, foreach=False)
 
 
 def stack(modules: list[nn.Module]) -> nn.Module:
@@ -92,8 +83,7 @@ class Learner:
         lr_actor, lr_critic: Adam learning rates.
         gamma: discount.
         reward_scale: rewards are multiplied by this before the TD error (1 = the paper).
-        compile: ``torch.compile`` the loss computation (forward and backward).
-        fused: use PyTorch's fused Adam kernel (else the per-parameter loop, the eager baseline).
+        compile: ``torch.compile`` the loss computation (forward and backward) and the Adam step.
     """
 
     def __init__(
@@ -105,14 +95,13 @@ class Learner:
         gamma: float,
         reward_scale: float = 1.0,
         compile: bool = False,
-        fused: bool = True,
     ) -> None:
         self.size = len(actors)
         self.actor, self.critic = stack(actors), stack(critics)
         self.gamma = gamma
         self.reward_scale = reward_scale
-        self.actor_opt = _adam(self.actor.parameters(), lr_actor, fused)
-        self.critic_opt = _adam(self.critic.parameters(), lr_critic, fused)
+        self.actor_opt = StackedAdam(self.actor.parameters(), self.size, lr_actor, compile=compile)
+        self.critic_opt = StackedAdam(self.critic.parameters(), self.size, lr_critic, compile=compile)
         self._losses = torch.compile(losses, dynamic=False) if compile else losses
 
     def act(self, s_e: Tensor, s_o: Tensor, mask: Tensor) -> Tensor:
@@ -129,33 +118,9 @@ class Learner:
         self.critic_opt.zero_grad(set_to_none=True)
         (critic_loss.sum() + actor_loss.sum()).backward()  # runs and networks do not share weights
         n_pos = positive.sum(1)
-        skip = n_pos == 0
-        if bool(skip.any()):  # rare: a minibatch with no positive TD error gets no actor step
-            self._step_skipping(skip)
-        else:
-            self.actor_opt.step()
+        self.actor_opt.step(active=n_pos > 0)  # line 23: no actor step for a run without delta > 0
         self.critic_opt.step()
         return UpdateStats(critic_loss.detach(), actor_loss.detach(), n_pos / positive.shape[1])
-
-    def _step_skipping(self, skip: Tensor) -> None:
-        """Actor step for the runs not in ``skip``; the skipped runs' weights and moments are restored.
-
-        Adam's step counter is one per stacked tensor, so a skipped run's bias correction afterwards
-        uses the shared count (a deviation that vanishes as the count grows).
-        """
-        if self.size == 1:
-            return
-        params = list(self.actor.parameters())
-        saved = [(p.detach().clone(), {k: v.clone() for k, v in self.actor_opt.state[p].items()}) for p in params]
-        self.actor_opt.step()
-        with torch.no_grad():
-            for p, (old, old_state) in zip(params, saved):
-                k = skip.reshape(-1, *([1] * (p.dim() - 1)))  # [P, 1, ...]
-                p.copy_(torch.where(k, old, p))
-                for name, val in self.actor_opt.state[p].items():
-                    if val.shape == p.shape:  # exp_avg, exp_avg_sq (zero before a first step)
-                        before = old_state.get(name, torch.zeros_like(val))
-                        val.copy_(torch.where(k, before, val))
 
     def state_dict(self) -> dict:
         return {
