@@ -171,6 +171,85 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+EVAL_CONTROLLERS = ("rule", "zero")
+
+
+def _policy_source(args: argparse.Namespace):
+    """(controller, sim, reward, description) from --checkpoint or --controller."""
+    from fwflock.config import RewardConfig, SimConfig
+
+    if (args.checkpoint is None) == (args.controller is None):
+        raise ConfigError("give exactly one of --checkpoint PATH or --controller {rule,zero}")
+    if args.checkpoint is not None:
+        from fwflock.eval.evaluate import as_controller
+        from fwflock.eval.policy import load_policy
+
+        pol = load_policy(args.checkpoint)
+        return as_controller(pol.actor), pol.sim, pol.reward, f"{pol.net.embedding} policy {pol.source}"
+    from fwflock.eval.evaluate import as_controller
+    from fwflock.eval.rule import rule_controller
+
+    sim, reward = SimConfig(), RewardConfig()
+    ctrl = rule_controller(sim, reward) if args.controller == "rule" else as_controller(None)
+    return ctrl, sim, reward, f"{args.controller} controller"
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    import torch
+
+    from fwflock.eval.evaluate import evaluate_table, format_table
+
+    if not args.followers or min(args.followers) < 1:
+        raise ConfigError(f"--followers must be integers >= 1 (got {args.followers})")
+    for flag, val in (("--episodes", args.episodes), ("--steps", args.steps)):
+        if val < 1:
+            raise ConfigError(f"{flag} must be >= 1 (got {val})")
+    torch.set_num_threads(args.threads)
+    ctrl, sim, reward, what = _policy_source(args)
+    rows = evaluate_table(ctrl, args.followers, args.episodes, args.steps, args.seed, sim, reward)
+    print(f"# {what}; seed {args.seed}; deterministic actions; mean ± std over episodes")
+    print(format_table(rows))
+    if args.json:
+        doc = {
+            "checkpoint": str(args.checkpoint) if args.checkpoint else None,
+            "controller": args.controller or "policy",
+            "seed": args.seed,
+            "results": rows,
+        }
+        path = Path(args.json)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(doc, indent=2))
+        print(f"json: {path}")
+    return 0
+
+
+def _cmd_squad(args: argparse.Namespace) -> int:
+    import torch
+
+    from fwflock.eval.plots import animate_flight, plot_flight
+    from fwflock.eval.squad import flight_summary, fly_squad
+
+    if args.initial < 1 or args.join < 0 or args.steps < 1:
+        raise ConfigError("--initial must be >= 1, --join >= 0 and --steps >= 1")
+    if args.join and not 1 <= args.join_at < args.steps:
+        raise ConfigError(f"--join-at must be in [1, {args.steps - 1}] (got {args.join_at})")
+    torch.set_num_threads(args.threads)
+    ctrl, sim, reward, what = _policy_source(args)
+    flight = fly_squad(ctrl, sim, reward, args.seed, args.initial, args.join, args.join_at, args.steps, args.leader)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    title = f"{what}: {args.initial} followers, {args.join} join at step {args.join_at}"
+    fig = plot_flight(flight, out / "squad.png", reward, title=title if len(title) < 100 else "")
+    flight.write_csv(out / "trajectory.csv")
+    summary = {"source": what, "seed": args.seed, **flight_summary(flight, reward)}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(json.dumps(summary, indent=2))
+    print(f"figure: {fig}\ntrajectory: {out / 'trajectory.csv'}\nsummary: {out / 'summary.json'}")
+    if not args.no_gif:
+        print(f"animation: {animate_flight(flight, out / 'squad.gif', reward)}")
+    return 0
+
+
 def _add_set(parser: argparse.ArgumentParser, configs: str) -> None:
     parser.add_argument(
         "--set",
@@ -209,6 +288,29 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_set(train, "TrainConfig/NetConfig/SimConfig/ScenarioConfig/RewardConfig")
     train.set_defaults(func=_cmd_train)
+    ev = sub.add_parser("evaluate", help="the paper's test protocol: reward and collision rate per squad size")
+    ev.add_argument("--checkpoint", help="policy file, run folder or actor.safetensors")
+    ev.add_argument("--controller", choices=EVAL_CONTROLLERS, help="a non-learned controller instead")
+    ev.add_argument("--followers", type=int, nargs="+", default=[4, 6, 8, 10], help="squad sizes n")
+    ev.add_argument("--episodes", type=int, default=200, help="flocks per n")
+    ev.add_argument("--steps", type=int, default=180, help="steps per episode")
+    ev.add_argument("--seed", type=int, default=0, help="seed of the test flocks (the same for every method)")
+    ev.add_argument("--json", help="write the results here")
+    ev.add_argument("--threads", type=int, default=1, help="torch threads")
+    ev.set_defaults(func=_cmd_evaluate)
+    sq = sub.add_parser("squad", help="the dynamic-squad test (Fig. 5): 4 followers, 4 more join at step 100")
+    sq.add_argument("--checkpoint", help="policy file, run folder or actor.safetensors")
+    sq.add_argument("--controller", choices=EVAL_CONTROLLERS, help="a non-learned controller instead")
+    sq.add_argument("--out", default="runs/squad", help="output folder")
+    sq.add_argument("--seed", type=int, default=0, help="random seed of the flight")
+    sq.add_argument("--initial", type=int, default=4, help="followers from step 0")
+    sq.add_argument("--join", type=int, default=4, help="followers that join")
+    sq.add_argument("--join-at", type=int, default=100, help="step at which they join")
+    sq.add_argument("--steps", type=int, default=200, help="steps (seconds) to fly")
+    sq.add_argument("--leader", default="random", help="leader model (random, straight, schedule)")
+    sq.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
+    sq.add_argument("--threads", type=int, default=1, help="torch threads")
+    sq.set_defaults(func=_cmd_squad)
     nets = sub.add_parser("nets", help="list the set embeddings with the actor's and critic's parameter counts")
     nets.add_argument("--embedding", nargs="+", help="embeddings to list (default: all registered)")
     nets.set_defaults(func=_cmd_nets)
@@ -218,9 +320,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from fwflock.train.checkpoint import CheckpointError
+
     try:
         return args.func(args)
-    except ConfigError as e:
+    except (ConfigError, CheckpointError) as e:
         print(f"fwflock: error: {e}", file=sys.stderr)
         return 2
 

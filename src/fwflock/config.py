@@ -218,6 +218,33 @@ class RewardConfig:
         )
 
 
+@dataclass(frozen=True)
+class RuleConfig:
+    """Gains of the non-learned reference controller (``fwflock.eval.rule``). All ours.
+
+    A potential-field leader-follower law with separation: each follower steers toward a velocity
+    made of the leader's velocity, a radial pull toward the middle of the annulus [d1, d2], and a
+    push away from other followers closer than ``separation_radius``.
+    """
+
+    radial_gain: float = 0.1
+    """Radial pull toward rho* = (d1 + d2) / 2: desired radial speed per metre of error [1/s]."""
+    max_radial_speed: float = 6.0
+    """Cap of the radial correction [m/s]."""
+    separation_radius: float = 15.0
+    """Other followers closer than this push the follower away [m]."""
+    separation_gain: float = 2.0
+    """Push at distance d: gain * (radius / d - 1), along the line between the two [m/s]."""
+    heading_gain: float = 0.3
+    """Desired turn rate per radian of heading error [1/s]."""
+
+    def __post_init__(self) -> None:
+        c = "RuleConfig"
+        for name in ("radial_gain", "max_radial_speed", "separation_radius", "separation_gain", "heading_gain"):
+            v = getattr(self, name)
+            _check(_finite(v) and v >= 0, c, name, "a finite number >= 0", v)
+
+
 ACTIVATIONS = ("relu", "tanh", "elu", "sigmoid", "identity")
 
 

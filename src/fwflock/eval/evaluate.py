@@ -1,4 +1,14 @@
-"""Evaluate a follower policy: average reward (eq. 9) and collision rate over many flocks at once."""
+"""The paper's test protocol (Sec. IV-B): average reward and collision rate over many flocks at once.
+
+Per episode (one flock of n followers flown for T steps with deterministic actions):
+
+- reward: eq. (9), the mean of eq. (8) over the follower-steps;
+- collision rate: the percentage of follower-steps whose nearest other follower is closer than
+  ``RewardConfig.collision_distance`` (2 m), the paper's metric;
+- pair collision rate: the percentage of follower-pair-steps closer than that distance.
+
+Each is reported as its mean and variance over episodes (:func:`summarize`).
+"""
 
 from __future__ import annotations
 
@@ -6,23 +16,50 @@ import dataclasses
 from typing import NamedTuple
 
 import torch
-from torch import nn
+from torch import Tensor, nn
 
 from fwflock.config import RewardConfig, ScenarioConfig, SimConfig
+from fwflock.eval.rollout import Controller, zero_controller
 from fwflock.mdp.env import FlockEnv
 
 
 class EvalResult(NamedTuple):
     """Per-episode metrics, each ``[E]`` (one flock per episode)."""
 
-    reward: torch.Tensor
+    reward: Tensor
     """Mean reward per follower per step, eq. (9) for one episode."""
-    collision_rate: torch.Tensor
-    """Percentage of follower-steps whose nearest other follower is closer than 2 m."""
+    collision_rate: Tensor
+    """Percentage of follower-steps whose nearest other follower is closer than the collision distance."""
+    pair_collision_rate: Tensor
+    """Percentage of follower-pair-steps closer than the collision distance."""
+
+
+def close_pairs(pos: Tensor, active: Tensor, distance: float) -> tuple[Tensor, Tensor]:
+    """Per flock, (pairs of active followers closer than ``distance``, pairs of active followers).
+
+    Args:
+        pos: ``[E, N, 2]`` follower positions.
+        active: ``[E, N]`` bool.
+        distance: the collision distance [m].
+    """
+    d = torch.cdist(pos, pos)  # [E, N, N]
+    n = pos.shape[1]
+    upper = torch.ones(n, n, dtype=torch.bool, device=pos.device).triu(1)
+    pair = active[:, :, None] & active[:, None, :] & upper
+    return (pair & (d < distance)).sum((1, 2)), pair.sum((1, 2))
+
+
+def as_controller(policy: nn.Module | Controller | None) -> Controller:
+    """An actor (``forward(s_e, s_o, mask)``), a controller (``f(obs)``), or None for a = 0."""
+    if policy is None:
+        return zero_controller
+    if isinstance(policy, nn.Module):
+        return lambda obs: policy(obs.s_e, obs.s_o, obs.s_o_mask)
+    return policy
 
 
 def evaluate_policy(
-    actor: nn.Module | None,
+    policy: nn.Module | Controller | None,
     n_followers: int,
     episodes: int = 200,
     steps: int = 180,
@@ -35,23 +72,76 @@ def evaluate_policy(
 
     All episodes run as one batch of flocks; a given ``seed`` gives every policy the same initial
     flocks and leader commands (the leader and the disturbances draw from the env's generator in the
-    same order whatever the followers do). ``actor=None`` holds a = 0 (a do-nothing baseline).
+    same order whatever the followers do). ``policy=None`` holds a = 0 (a do-nothing baseline).
     """
+    act = as_controller(policy)
+    reward = reward or RewardConfig()
     sc = dataclasses.replace(
         scenario or ScenarioConfig(), min_followers=n_followers, max_followers=n_followers, max_steps=steps
     )
     env = FlockEnv(episodes, sim, sc, reward, seed=seed)
     obs = env.reset()
-    total = torch.zeros(episodes, dtype=torch.float64)
-    coll = torch.zeros(episodes, dtype=torch.float64)
-    count = torch.zeros(episodes, dtype=torch.float64)
+    f64 = torch.float64
+    total, coll, count = (torch.zeros(episodes, dtype=f64) for _ in range(3))
+    close, pairs = torch.zeros(episodes, dtype=f64), torch.zeros(episodes, dtype=f64)
     with torch.no_grad():
         for _ in range(steps):
-            a = torch.zeros(episodes, n_followers, 2) if actor is None else actor(obs.s_e, obs.s_o, obs.s_o_mask)
-            res = env.step(a)
-            acted = res.acted.to(torch.float64)
-            total += (res.reward.total.to(torch.float64) * acted).sum(1)
-            coll += (res.reward.collided.to(torch.float64) * acted).sum(1)
+            res = env.step(act(obs))
+            acted = res.acted.to(f64)
+            total += (res.reward.total.to(f64) * acted).sum(1)
+            coll += (res.reward.collided.to(f64) * acted).sum(1)
             count += acted.sum(1)
+            c, p = close_pairs(env.flock.state[:, 1:, :2], res.acted, reward.collision_distance)
+            close += c
+            pairs += p
             obs = res.obs
-    return EvalResult(reward=total / count, collision_rate=100 * coll / count)
+    return EvalResult(
+        reward=total / count.clamp(min=1),
+        collision_rate=100 * coll / count.clamp(min=1),
+        pair_collision_rate=100 * close / pairs.clamp(min=1),
+    )
+
+
+def summarize(result: EvalResult) -> dict[str, float]:
+    """Mean and variance over episodes of each metric (the ``results`` rows of ``fwflock evaluate``)."""
+    out: dict[str, float] = {}
+    for name, x in (
+        ("reward", result.reward),
+        ("collision_rate", result.collision_rate),
+        ("pair_collision_rate", result.pair_collision_rate),
+    ):
+        out[f"{name}_mean"] = float(x.mean())
+        out[f"{name}_var"] = float(x.var()) if x.numel() > 1 else 0.0
+    return out
+
+
+def evaluate_table(
+    policy: nn.Module | Controller | None,
+    followers: list[int],
+    episodes: int = 200,
+    steps: int = 180,
+    seed: int = 0,
+    sim: SimConfig | None = None,
+    reward: RewardConfig | None = None,
+) -> list[dict[str, float | int]]:
+    """:func:`evaluate_policy` for each n in ``followers``: the ``results`` rows of ``fwflock evaluate``."""
+    rows = []
+    for n in followers:
+        res = evaluate_policy(policy, n, episodes, steps, seed, sim, reward)
+        rows.append({"followers": n, "episodes": episodes, "steps": steps, **summarize(res)})
+    return rows
+
+
+def format_table(rows: list[dict[str, float | int]]) -> str:
+    """A markdown table of :func:`evaluate_table` rows (mean ± standard deviation over episodes)."""
+    lines = [
+        "| n | episodes | steps | reward | collision rate [%] | pair collision rate [%] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        cells = [
+            f"{r[f'{k}_mean']:.{d}f} ± {r[f'{k}_var'] ** 0.5:.{d}f}"
+            for k, d in (("reward", 1), ("collision_rate", 3), ("pair_collision_rate", 4))
+        ]
+        lines.append(f"| {r['followers']} | {r['episodes']} | {r['steps']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -69,5 +70,56 @@ def plot_flight(flight: Flight, path: str | Path, reward: RewardConfig | None = 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def animate_flight(
+    flight: Flight, path: str | Path, reward: RewardConfig | None = None, every: int = 2, fps: int = 15
+) -> Path:
+    """Write an animated GIF of the flight: the leader, the followers and the annulus [d1, d2].
+
+    Args:
+        flight: the recorded flight.
+        path: output ``.gif``.
+        reward: for the annulus drawn around the leader.
+        every: draw one frame per ``every`` steps.
+        fps: frames per second of the GIF.
+    """
+    from matplotlib.animation import FuncAnimation, PillowWriter
+    from matplotlib.patches import Circle
+
+    reward = reward or RewardConfig()
+    s, act = flight.states, flight.active
+    fig, ax = plt.subplots(figsize=(5, 5), constrained_layout=True)
+    xy = s[..., :2][np.concatenate([np.ones((s.shape[0], 1), bool), act], 1)]
+    pad = reward.d2 + 10
+    ax.set_xlim(xy[:, 0].min() - pad, xy[:, 0].max() + pad)
+    ax.set_ylim(xy[:, 1].min() - pad, xy[:, 1].max() + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    (trail,) = ax.plot([], [], "k-", lw=1, alpha=0.5)
+    (lead,) = ax.plot([], [], "k^", ms=8, label="leader")
+    (fol,) = ax.plot([], [], "o", color="tab:blue", ms=4, label="followers")
+    inner = ax.add_patch(Circle((0, 0), reward.d1, fill=False, ls="--", color="g"))
+    outer = ax.add_patch(Circle((0, 0), reward.d2, fill=False, ls="--", color="g"))
+    title = ax.set_title("")
+    ax.legend(loc="upper right", fontsize=7)
+    frames = list(range(0, s.shape[0], every))
+
+    def draw(t: int):
+        trail.set_data(s[: t + 1, 0, 0], s[: t + 1, 0, 1])
+        lead.set_data([s[t, 0, 0]], [s[t, 0, 1]])
+        on = act[t]
+        fol.set_data(s[t, 1:, 0][on], s[t, 1:, 1][on])
+        inner.center = outer.center = (s[t, 0, 0], s[t, 0, 1])
+        title.set_text(f"t = {t} s, {int(on.sum())} followers")
+        return trail, lead, fol, inner, outer, title
+
+    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    anim.save(str(path), writer=PillowWriter(fps=fps))
     plt.close(fig)
     return path

@@ -1,0 +1,120 @@
+"""Load a trained actor for evaluation, and write self-contained policy files.
+
+A *policy file* is one safetensors file: the actor's weights plus, in the file's metadata, the
+configs it was built with (``net``, ``sim``, ``reward`` as JSON) and free-form ``info`` (how it
+was trained). It needs nothing else to run. :func:`load_policy` also accepts a training run: a run
+folder (``RUN_DIR/semp__seed0``), its ``actor.safetensors``, or a training output folder holding
+exactly one run; the configs then come from the run's ``config.json``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorError, safe_open
+from safetensors.torch import save_file
+
+from fwflock.config import NetConfig, RewardConfig, SimConfig
+from fwflock.nets import Actor
+from fwflock.train.checkpoint import CheckpointError
+
+POLICY_FORMAT = "fwflock-policy-1"
+
+
+@dataclasses.dataclass
+class Policy:
+    """A loaded actor with the configs it expects and what is known of its training."""
+
+    actor: Actor
+    net: NetConfig
+    sim: SimConfig
+    reward: RewardConfig
+    info: dict[str, Any]
+    source: Path
+
+
+def save_policy(
+    path: str | Path,
+    weights: dict[str, torch.Tensor],
+    net: NetConfig,
+    sim: SimConfig,
+    reward: RewardConfig,
+    info: dict[str, Any],
+) -> Path:
+    """Write a self-contained policy file (atomically) and return its path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = {
+        "format": POLICY_FORMAT,
+        "net": json.dumps(dataclasses.asdict(net)),
+        "sim": json.dumps(dataclasses.asdict(sim)),
+        "reward": json.dumps(dataclasses.asdict(reward)),
+        "info": json.dumps(info),
+    }
+    tmp = path.with_name(path.name + ".tmp")
+    save_file({k: v.detach().cpu().contiguous() for k, v in weights.items()}, str(tmp), metadata=meta)
+    tmp.replace(path)
+    return path
+
+
+def _tuples(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+
+
+def _run_files(path: Path) -> tuple[Path, Path | None]:
+    """(weights file, the run's config.json or None for a policy file)."""
+    if path.is_dir():
+        if (path / "actor.safetensors").exists():
+            return path / "actor.safetensors", path / "config.json"
+        runs = sorted(p.parent for p in path.glob("*/actor.safetensors"))
+        if len(runs) != 1:
+            found = ", ".join(p.name for p in runs) or "none"
+            raise CheckpointError(f"{path} must hold one run's actor.safetensors (found runs: {found}); name the run")
+        return runs[0] / "actor.safetensors", runs[0] / "config.json"
+    if not path.exists():
+        raise CheckpointError(f"no policy or run at {path}")
+    side = path.parent / "config.json"
+    return path, side if side.exists() else None
+
+
+def load_policy(path: str | Path, device: str = "cpu") -> Policy:
+    """Load a policy file or a training run's actor (see the module docstring)."""
+    path = Path(path)
+    weights_path, config_path = _run_files(path)
+    try:
+        with safe_open(str(weights_path), framework="pt", device=device) as fh:
+            meta = fh.metadata() or {}
+            weights = {k: fh.get_tensor(k) for k in fh.keys()}  # noqa: SIM118 (safe_open is not a dict)
+    except (SafetensorError, OSError, ValueError) as e:
+        raise CheckpointError(f"{weights_path} is not a readable safetensors file ({e})") from e
+    try:
+        if meta.get("format") == POLICY_FORMAT:
+            net = NetConfig(**_tuples(json.loads(meta["net"])))
+            sim = SimConfig(**json.loads(meta["sim"]))
+            reward = RewardConfig(**json.loads(meta["reward"]))
+            info = json.loads(meta.get("info", "{}"))
+        elif config_path is not None and config_path.exists():
+            cfg = json.loads(config_path.read_text())
+            net = NetConfig(**_tuples({**cfg["net"], "embedding": meta.get("embedding", cfg["embeddings"][0])}))
+            sim, reward = SimConfig(**cfg["sim"]), RewardConfig(**cfg["reward"])
+            info = {
+                "run": str(weights_path.parent),
+                "preset": cfg.get("preset"),
+                "seed": meta.get("seed"),
+                "episodes": int(meta["episode"]) if "episode" in meta else None,
+            }
+        else:
+            raise CheckpointError(f"{weights_path} has no policy metadata and no config.json beside it")
+    except (KeyError, TypeError, json.JSONDecodeError) as e:
+        raise CheckpointError(f"{weights_path}: unreadable policy metadata ({e})") from e
+    actor = Actor(net, sim, reward).to(device)
+    try:
+        actor.load_state_dict(weights)
+    except RuntimeError as e:
+        raise CheckpointError(f"{weights_path} does not fit a {net.embedding} actor ({str(e).splitlines()[0]})") from e
+    actor.eval()
+    return Policy(actor, net, sim, reward, info, weights_path)
