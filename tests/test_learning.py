@@ -9,24 +9,14 @@ from fwflock.eval.evaluate import evaluate_policy
 from fwflock.nets import Actor
 from fwflock.train import PRESETS, Settings, Trainer
 
-# Ours, for a short run: constant exploration and a reward scale that lets the critic reach the
-# returns' scale quickly (see README, "Reward scale"). The algorithm is Algorithm 1 unchanged.
-SHORT = {
-    "episodes": 200,
-    "reward_scale": 0.01,
-    "sigma_start": 0.5,
-    "sigma_end": 0.5,
-    "sigma_episodes": 0,
-    "lr_critic": 1e-3,
-    "log_every": 50,
-    "checkpoint_every": 1000,
-}
+# The `quick` preset (constant exploration, reward scale 0.01), shortened to 200 episodes.
+SHORT = {"episodes": 200, "log_every": 50, "checkpoint_every": 1000}
 
 
 def test_short_run_beats_untrained_policy_on_held_out_seeds(tmp_path):
-    cfg = dataclasses.replace(PRESETS["paper"], **SHORT)
+    cfg = dataclasses.replace(PRESETS["quick"], **SHORT)
     scenario = ScenarioConfig(min_followers=3, max_followers=4)
-    st = Settings(["semp"], [0], "paper", cfg, SimConfig(), scenario, RewardConfig(), NetConfig())
+    st = Settings(["semp"], [0], "quick", cfg, SimConfig(), scenario, RewardConfig(), NetConfig())
     trainer = Trainer.create(st, tmp_path / "run", progress=False)
     assert trainer.train() == "done"
     trained = trainer.groups[0].learner.actor.member(0, trainer.groups[0].templates[0])

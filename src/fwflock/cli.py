@@ -250,6 +250,23 @@ def _cmd_squad(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from fwflock.reproduce import reproduce
+
+    files = reproduce(
+        args.out,
+        args.preset,
+        tuple(args.embedding),
+        tuple(args.seeds) if args.seeds is not None else None,
+        args.workers,
+        args.ray,
+    )
+    print((Path(args.out) / "report" / "table2.md").read_text())
+    for name, path in files.items():
+        print(f"{name}: {path}")
+    return 0
+
+
 def _add_set(parser: argparse.ArgumentParser, configs: str) -> None:
     parser.add_argument(
         "--set",
@@ -279,7 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument(
         "--seeds", "--seed", type=int, nargs="+", help="seed(s), default 0; each (embedding, seed) is a run"
     )
-    train.add_argument("--preset", help="paper (default; Algorithm 1 as published), fast, smoke")
+    train.add_argument("--preset", help="paper (default; Algorithm 1 as published), fast, quick, smoke")
     train.add_argument("--episodes", type=int, help="override the preset's number of episodes M")
     train.add_argument("--out", help="run folder (config, checkpoint, logs, weights)")
     train.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its checkpoint")
@@ -311,6 +328,14 @@ def build_parser() -> argparse.ArgumentParser:
     sq.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
     sq.add_argument("--threads", type=int, default=1, help="torch threads")
     sq.set_defaults(func=_cmd_squad)
+    rp = sub.add_parser("reproduce", help="train the four embeddings, evaluate them, write Table II and Figs. 4-6")
+    rp.add_argument("--preset", default="quick", help="paper (the full protocol), quick (~20 min), micro (seconds)")
+    rp.add_argument("--out", default="runs/reproduce", help="output folder (training runs and report/)")
+    rp.add_argument("--embedding", nargs="+", default=["lstm", "sa", "cnnmp", "semp"], help="embeddings to compare")
+    rp.add_argument("--seeds", type=int, nargs="+", help="seeds (default: the preset's)")
+    rp.add_argument("--workers", type=int, default=2, help="local worker processes (one run each at a time)")
+    rp.add_argument("--ray", metavar="ADDRESS", help="run the jobs on a Ray cluster ('local' starts one here)")
+    rp.set_defaults(func=_cmd_reproduce)
     nets = sub.add_parser("nets", help="list the set embeddings with the actor's and critic's parameter counts")
     nets.add_argument("--embedding", nargs="+", help="embeddings to list (default: all registered)")
     nets.set_defaults(func=_cmd_nets)

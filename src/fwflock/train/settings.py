@@ -18,6 +18,19 @@ PRESETS: dict[str, TrainConfig] = {
     # Fewer, larger updates: a minibatch of 256 every 4 steps (same samples seen per step as the
     # paper, a quarter of the updates). Not the paper's algorithm schedule; report it separately.
     "fast": TrainConfig(batch_size=256, update_every=4, learning_starts=256),
+    # Minutes: a short run that learns visibly on a laptop (`fwflock reproduce --preset quick`, the
+    # learning test). Algorithm 1 unchanged; ours are the constant exploration and a reward scale that
+    # lets the critic reach the returns' scale quickly (see README, "Reward scale").
+    "quick": TrainConfig(
+        episodes=250,
+        reward_scale=0.01,
+        sigma_start=0.5,
+        sigma_end=0.5,
+        sigma_episodes=0,
+        lr_critic=1e-3,
+        log_every=10,
+        checkpoint_every=50,
+    ),
     # A few seconds, for tests and smoke checks.
     "smoke": TrainConfig(
         episodes=6,
