@@ -14,13 +14,17 @@ $(BIN)/python:
 
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet "$(TORCH_PIN)"
-	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,ray]"
 	touch $(STAMP)
 
 install: $(STAMP)
 
+# The main job, with the shipped SEMP policy: the dynamic-squad test (Fig. 5), then a reduced
+# Table II (n = 4, 6, 8, 10; 50 test flocks each) beside the rule-based reference controller.
 demo: install
-	$(BIN)/fwflock fly --followers 4 --join 4 --join-at 100 --steps 200 --seed 0 --out runs/demo
+	$(BIN)/fwflock squad --checkpoint semp --out runs/demo/squad
+	$(BIN)/fwflock evaluate --checkpoint semp --episodes 50 --json runs/demo/table2_semp.json
+	$(BIN)/fwflock evaluate --controller rule --episodes 50 --json runs/demo/table2_rule.json
 
 lint: install
 	$(BIN)/ruff check src tests benchmarks

@@ -267,6 +267,16 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_package(args: argparse.Namespace) -> int:
+    from fwflock.eval.policy import load_policy, package_run, write_model_card
+
+    path = package_run(args.run, args.out)
+    pol = load_policy(path)
+    print(json.dumps({k: v for k, v in pol.info.items() if k != "train"}, indent=2))
+    print(f"policy: {path}\nmodel card: {write_model_card(path.parent)}")
+    return 0
+
+
 def _add_set(parser: argparse.ArgumentParser, configs: str) -> None:
     parser.add_argument(
         "--set",
@@ -306,7 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_set(train, "TrainConfig/NetConfig/SimConfig/ScenarioConfig/RewardConfig")
     train.set_defaults(func=_cmd_train)
     ev = sub.add_parser("evaluate", help="the paper's test protocol: reward and collision rate per squad size")
-    ev.add_argument("--checkpoint", help="policy file, run folder or actor.safetensors")
+    ev.add_argument("--checkpoint", help="policy file, run folder, actor.safetensors, or a shipped policy name (semp)")
     ev.add_argument("--controller", choices=EVAL_CONTROLLERS, help="a non-learned controller instead")
     ev.add_argument("--followers", type=int, nargs="+", default=[4, 6, 8, 10], help="squad sizes n")
     ev.add_argument("--episodes", type=int, default=200, help="flocks per n")
@@ -316,7 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--threads", type=int, default=1, help="torch threads")
     ev.set_defaults(func=_cmd_evaluate)
     sq = sub.add_parser("squad", help="the dynamic-squad test (Fig. 5): 4 followers, 4 more join at step 100")
-    sq.add_argument("--checkpoint", help="policy file, run folder or actor.safetensors")
+    sq.add_argument("--checkpoint", help="policy file, run folder, actor.safetensors, or a shipped policy name (semp)")
     sq.add_argument("--controller", choices=EVAL_CONTROLLERS, help="a non-learned controller instead")
     sq.add_argument("--out", default="runs/squad", help="output folder")
     sq.add_argument("--seed", type=int, default=0, help="random seed of the flight")
@@ -336,6 +346,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--workers", type=int, default=2, help="local worker processes (one run each at a time)")
     rp.add_argument("--ray", metavar="ADDRESS", help="run the jobs on a Ray cluster ('local' starts one here)")
     rp.set_defaults(func=_cmd_reproduce)
+    pk = sub.add_parser("package-policy", help="write a run's actor as one self-contained policy file")
+    pk.add_argument("run", help="run folder (RUN_DIR/semp__seed0) or a training folder with one run")
+    pk.add_argument("--out", required=True, help="policy file to write (.safetensors)")
+    pk.set_defaults(func=_cmd_package)
     nets = sub.add_parser("nets", help="list the set embeddings with the actor's and critic's parameter counts")
     nets.add_argument("--embedding", nargs="+", help="embeddings to list (default: all registered)")
     nets.set_defaults(func=_cmd_nets)

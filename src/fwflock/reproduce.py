@@ -55,7 +55,7 @@ class ReproPreset:
 REPRO_PRESETS: dict[str, ReproPreset] = {
     # The paper's protocol: Algorithm 1 as published, 3 seeds, 200 test episodes of 180 steps.
     "paper": ReproPreset(train="paper", seeds=(0, 1, 2)),
-    # About 20 min on a 2-core machine: the `quick` training preset (250 episodes, reward scale 0.01),
+    # Under 20 min on a 2-core machine: the `quick` training preset (150 episodes, reward scale 0.01),
     # 2 seeds, 50 test episodes per n. It shows early learning, not the paper's converged policies.
     "quick": ReproPreset(train="quick", seeds=(0, 1), eval_episodes=50),
     # Seconds, for tests: a few tiny episodes, a handful of short test flights.
@@ -112,7 +112,10 @@ def _run_jobs(specs: list[dict[str, Any]], workers: int, ray_address: str | None
             import ray
         except ImportError as e:
             raise ConfigError("--ray needs Ray: pip install 'fwflock[ray]'") from e
-        ray.init(address=None if ray_address == "local" else ray_address, ignore_reinit_error=True)
+        if ray_address == "local":  # a one-machine instance started here
+            ray.init(include_dashboard=False, ignore_reinit_error=True)
+        else:
+            ray.init(address=ray_address, ignore_reinit_error=True)
         remote = ray.remote(num_cpus=1)(_job)
         refs = [remote.remote(s) for s in specs]
         out = []

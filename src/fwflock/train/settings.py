@@ -22,7 +22,7 @@ PRESETS: dict[str, TrainConfig] = {
     # learning test). Algorithm 1 unchanged; ours are the constant exploration and a reward scale that
     # lets the critic reach the returns' scale quickly (see README, "Reward scale").
     "quick": TrainConfig(
-        episodes=250,
+        episodes=150,
         reward_scale=0.01,
         sigma_start=0.5,
         sigma_end=0.5,

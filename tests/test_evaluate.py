@@ -1,0 +1,178 @@
+"""The test protocol (Sec. IV-B), policy files, the rule controller and the dynamic-squad test."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from fwflock.cli import main
+from fwflock.config import NetConfig, RewardConfig, SimConfig
+from fwflock.eval.evaluate import EvalResult, close_pairs, evaluate_policy, evaluate_table, summarize
+from fwflock.eval.policy import load_policy, save_policy
+from fwflock.eval.rule import rule_controller
+from fwflock.nets import Actor
+from fwflock.train.checkpoint import CheckpointError
+
+
+def test_evaluation_is_reproducible_for_a_seed():
+    torch.manual_seed(0)
+    actor = Actor(NetConfig())
+    a = evaluate_policy(actor, 4, episodes=6, steps=15, seed=3)
+    b = evaluate_policy(actor, 4, episodes=6, steps=15, seed=3)
+    c = evaluate_policy(actor, 4, episodes=6, steps=15, seed=4)
+    for x, y in zip(a, b):
+        assert torch.equal(x, y)
+    assert not torch.equal(a.reward, c.reward)
+
+
+def test_close_pairs_hand_computed():
+    # Flock 0: followers at (0,0), (1,0), (10,0), (10,1.5) -> pairs closer than 2 m: (0,1) and (2,3) of 6.
+    # Flock 1: the same, with follower 1 inactive -> only (2,3) of 3 active pairs.
+    pos = torch.tensor([[[0.0, 0], [1, 0], [10, 0], [10, 1.5]]] * 2)
+    active = torch.tensor([[True, True, True, True], [True, False, True, True]])
+    close, pairs = close_pairs(pos, active, 2.0)
+    assert close.tolist() == [2, 1] and pairs.tolist() == [6, 3]
+
+
+def test_summarize_mean_and_variance_over_episodes():
+    res = EvalResult(torch.tensor([-1.0, -3.0]), torch.tensor([0.0, 2.0]), torch.tensor([0.0, 1.0]))
+    s = summarize(res)
+    assert s["reward_mean"] == -2.0 and s["reward_var"] == 2.0  # unbiased variance of (-1, -3)
+    assert s["collision_rate_mean"] == 1.0 and s["collision_rate_var"] == 2.0
+    assert s["pair_collision_rate_mean"] == 0.5
+
+
+def test_collision_rates_match_a_recomputation_from_the_flight():
+    # A 60 m "collision" distance makes close pairs common; both rates are recomputed from positions.
+    from fwflock.config import ScenarioConfig
+    from fwflock.eval.rollout import fly, zero_controller
+    from fwflock.mdp.env import FlockEnv
+
+    reward = RewardConfig(collision_distance=60.0)
+    sc = ScenarioConfig(min_followers=4, max_followers=4, max_steps=8)
+    flight = fly(FlockEnv(1, None, sc, reward, seed=5), zero_controller, 8)
+    res = evaluate_policy(None, 4, episodes=1, steps=8, seed=5, reward=reward)
+    pos = flight.states[1:, 1:, :2]  # after each step, [T, 4, 2]
+    d = np.linalg.norm(pos[:, :, None] - pos[:, None, :], axis=-1) + np.eye(4) * 1e9
+    nearest = d.min(-1)  # [T, 4]
+    iu = np.triu_indices(4, 1)
+    pair_d = d[:, iu[0], iu[1]]  # [T, 6]
+    assert 0 < (nearest < 60).mean() < 1  # the case is not trivial
+    assert float(res.collision_rate[0]) == pytest.approx(100 * (nearest < 60).mean())
+    assert float(res.pair_collision_rate[0]) == pytest.approx(100 * (pair_d < 60).mean())
+    assert float(res.reward[0]) == pytest.approx(float(flight.reward.mean()), rel=1e-5)
+
+
+def test_rule_controller_beats_doing_nothing():
+    rule = summarize(evaluate_policy(rule_controller(), 6, episodes=20, steps=120, seed=1))
+    zero = summarize(evaluate_policy(None, 6, episodes=20, steps=120, seed=1))
+    assert rule["reward_mean"] > zero["reward_mean"] + 100
+    assert rule["collision_rate_mean"] <= zero["collision_rate_mean"] + 0.05
+
+
+def test_policy_file_round_trip_and_errors(tmp_path):
+    torch.manual_seed(1)
+    actor = Actor(NetConfig(embedding="cnnmp"))
+    path = save_policy(tmp_path / "p.safetensors", actor.state_dict(), actor.cfg, SimConfig(), RewardConfig(), {"x": 1})
+    pol = load_policy(path)
+    assert pol.net.embedding == "cnnmp" and pol.info == {"x": 1}
+    s_e, s_o, mask = torch.randn(3, 9), torch.randn(3, 4, 5), torch.ones(3, 4, dtype=torch.bool)
+    torch.testing.assert_close(pol.actor(s_e, s_o, mask), actor(s_e, s_o, mask))
+    (tmp_path / "bad.safetensors").write_bytes(b"not a file")
+    with pytest.raises(CheckpointError, match="safetensors"):
+        load_policy(tmp_path / "bad.safetensors")
+    with pytest.raises(CheckpointError, match="no policy"):
+        load_policy(tmp_path / "missing.safetensors")
+
+
+def test_squad_has_4_then_8_followers_and_summary_matches_the_csv(tmp_path, capsys):
+    out = tmp_path / "sq"
+    args = ["squad", "--controller", "rule", "--out", str(out), "--steps", "40", "--join-at", "20", "--no-gif"]
+    assert main(args) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["followers_at_start"] == 4 and summary["followers_at_end"] == 8
+    with open(out / "trajectory.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    active = {}
+    for r in rows:
+        active.setdefault(int(r["step"]), []).append(r)
+    assert sum(r["active"] == "1" and r["role"] == "follower" for r in active[19]) == 4
+    assert sum(r["active"] == "1" and r["role"] == "follower" for r in active[20]) == 8
+    # Recompute the summary from the CSV alone.
+    rhos, gaps = [], []
+    for rs in active.values():
+        lead = next(r for r in rs if r["role"] == "leader")
+        fol = [(float(r["x"]), float(r["y"])) for r in rs if r["role"] == "follower" and r["active"] == "1"]
+        lx, ly = float(lead["x"]), float(lead["y"])
+        rhos += [np.hypot(x - lx, y - ly) for x, y in fol]
+        gaps += [np.hypot(a[0] - b[0], a[1] - b[1]) for i, a in enumerate(fol) for b in fol[i + 1 :]]
+    assert summary["mean_rho"] == pytest.approx(float(np.mean(rhos)), rel=1e-4)
+    assert summary["min_distance"] == pytest.approx(min(gaps), rel=1e-4)
+    assert summary["collisions"] == sum(g < 2.0 for g in gaps)
+    rho = np.array(rhos)
+    assert summary["fraction_in_annulus"] == pytest.approx(float(((rho >= 40) & (rho <= 65)).mean()))
+    assert (out / "squad.png").stat().st_size > 10_000
+
+
+def test_squad_writes_a_gif_for_a_policy_file(tmp_path):
+    torch.manual_seed(0)
+    actor = Actor(NetConfig())
+    pol = save_policy(tmp_path / "semp.safetensors", actor.state_dict(), actor.cfg, SimConfig(), RewardConfig(), {})
+    out = tmp_path / "sq"
+    assert main(["squad", "--checkpoint", str(pol), "--out", str(out), "--steps", "12", "--join-at", "6"]) == 0
+    assert (out / "squad.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+
+
+def test_evaluate_cli_json_schema(tmp_path, capsys):
+    path = tmp_path / "ev.json"
+    args = ["evaluate", "--controller", "rule", "--followers", "3", "5", "--episodes", "4", "--steps", "10"]
+    assert main([*args, "--seed", "2", "--json", str(path)]) == 0
+    doc = json.loads(path.read_text())
+    assert doc["seed"] == 2 and doc["controller"] == "rule" and doc["checkpoint"] is None
+    assert [r["followers"] for r in doc["results"]] == [3, 5]
+    keys = {"followers", "episodes", "steps", "reward_mean", "reward_var", "collision_rate_mean", "collision_rate_var"}
+    assert keys <= set(doc["results"][0])
+    assert doc["results"] == evaluate_table(rule_controller(), [3, 5], 4, 10, 2)
+    assert "| 3 | 4 | 10 |" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["evaluate"], "exactly one of --checkpoint"),
+        (["evaluate", "--controller", "rule", "--checkpoint", "x"], "exactly one of --checkpoint"),
+        (["evaluate", "--checkpoint", "/nonexistent/run"], "no policy or run"),
+        (["evaluate", "--controller", "rule", "--episodes", "0"], "--episodes"),
+        (["squad", "--controller", "rule", "--join-at", "500"], "--join-at"),
+    ],
+)
+def test_evaluate_and_squad_bad_input_exit_2(args, needle):
+    proc = subprocess.run([sys.executable, "-m", "fwflock.cli", *args], capture_output=True, text=True)
+    err = proc.stderr.strip()
+    assert proc.returncode == 2 and needle in err and "Traceback" not in err and len(err.splitlines()) == 1
+
+
+def test_package_a_training_run_into_a_policy_file(tmp_path, capsys):
+    assert main(["train", "--preset", "smoke", "--out", str(tmp_path / "run"), "--no-progress"]) == 0
+    out = tmp_path / "semp.safetensors"
+    assert main(["package-policy", str(tmp_path / "run"), "--out", str(out)]) == 0
+    pol = load_policy(out)
+    assert pol.info["episodes"] == 6 and pol.info["preset"] == "smoke" and pol.info["episodes_planned"] == 6
+    run = load_policy(tmp_path / "run" / "semp__seed0")
+    for a, b in zip(pol.actor.state_dict().values(), run.actor.state_dict().values()):
+        assert torch.equal(a, b)
+
+
+@pytest.mark.parametrize("name", ["semp"])
+def test_shipped_policy_loads_by_name_and_flies(name):
+    from fwflock.eval.policy import SHIPPED
+
+    pol = load_policy(name)
+    assert pol.source == SHIPPED / f"{name}.safetensors" and pol.net.embedding == name
+    assert pol.info["preset"] == "paper" and pol.info["episodes"] >= 1
+    res = evaluate_policy(pol.actor, 4, episodes=2, steps=5, seed=0, sim=pol.sim, reward=pol.reward)
+    assert torch.isfinite(res.reward).all()
