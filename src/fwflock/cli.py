@@ -277,6 +277,27 @@ def _cmd_package(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    import torch
+
+    from fwflock.deploy import OnnxActor, export_onnx
+    from fwflock.eval.policy import load_policy
+
+    pol = load_policy(args.checkpoint)
+    path = export_onnx(pol.actor, args.out, others=args.others)
+    # Parity on random padded observations at the scale of real ones (metres, radians, m/s).
+    gen = torch.Generator().manual_seed(0)
+    k = 256
+    s_e = torch.randn(k, 9, generator=gen) * 50
+    s_o = torch.randn(k, args.others, 5, generator=gen) * 50
+    mask = torch.rand(k, args.others, generator=gen) > 0.4
+    with torch.no_grad():
+        ref = pol.actor(s_e, s_o, mask)
+    err = float((OnnxActor(path)(s_e, s_o, mask) - ref).abs().max())
+    print(f"onnx: {path}\nmax |onnx - torch| over {k} observations: {err:.2e}")
+    return 0 if err <= 1e-5 else 1
+
+
 def _add_set(parser: argparse.ArgumentParser, configs: str) -> None:
     parser.add_argument(
         "--set",
@@ -350,6 +371,11 @@ def build_parser() -> argparse.ArgumentParser:
     pk.add_argument("run", help="run folder (RUN_DIR/semp__seed0) or a training folder with one run")
     pk.add_argument("--out", required=True, help="policy file to write (.safetensors)")
     pk.set_defaults(func=_cmd_package)
+    ex = sub.add_parser("export", help="export a policy's actor to ONNX and check it against PyTorch")
+    ex.add_argument("--checkpoint", required=True, help="policy file, run folder, or a shipped policy name")
+    ex.add_argument("--out", required=True, help="ONNX file to write")
+    ex.add_argument("--others", type=int, default=9, help="padded neighbour rows J = N - 1 (default 9)")
+    ex.set_defaults(func=_cmd_export)
     nets = sub.add_parser("nets", help="list the set embeddings with the actor's and critic's parameter counts")
     nets.add_argument("--embedding", nargs="+", help="embeddings to list (default: all registered)")
     nets.set_defaults(func=_cmd_nets)

@@ -245,6 +245,58 @@ class RuleConfig:
             _check(_finite(v) and v >= 0, c, name, "a finite number >= 0", v)
 
 
+TURBULENCE = ("none", "light", "moderate", "severe")
+
+
+@dataclass(frozen=True)
+class HighFiConfig:
+    """The JSBSim transfer test (``fwflock highfi``, paper Sec. IV-C). All ours unless marked.
+
+    Each UAV is a Skywalker X8 in JSBSim with an autopilot (roll, airspeed and altitude hold) that
+    tracks the setpoints of eqs. (4)-(5); the followers' policy runs at 1 / SimConfig.dt.
+    """
+
+    followers: int = 5
+    """Followers flying the policy (Sec. IV-C uses 5)."""
+    duration: float = 200.0
+    """Flight time [s]."""
+    jsbsim_rate: float = 100.0
+    """JSBSim integration rate [Hz]; the autopilot runs at every step."""
+    altitude: float = 100.0
+    """Altitude of every UAV [m above sea level], held by each autopilot."""
+    wind_speed: float = 0.0
+    """Steady wind speed [m/s]."""
+    wind_from: float = 270.0
+    """Direction the steady wind blows from [deg, clockwise from north]."""
+    turbulence: str = "none"
+    """JSBSim's MIL-F-8785C / MIL-HDBK-1797 Dryden turbulence: none, light, moderate or severe."""
+    leader_roll_schedule: tuple[float, ...] = (0.0, 15.0, 0.0, -15.0, 0.0, 20.0, -10.0, 0.0)
+    """Leader roll setpoints [deg], each held for ``leader_segment`` seconds, then repeated."""
+    leader_segment: float = 25.0
+    """Seconds per leader roll setpoint and between the leader's random speed changes [s]."""
+
+    def __post_init__(self) -> None:
+        c = "HighFiConfig"
+        _check(
+            isinstance(self.followers, int) and 1 <= self.followers <= 10, c, "followers", "in 1..10", self.followers
+        )
+        for name in ("duration", "jsbsim_rate", "altitude", "leader_segment"):
+            v = getattr(self, name)
+            _check(_finite(v) and v > 0, c, name, "a finite number > 0", v)
+        _check(
+            _finite(self.wind_speed) and 0 <= self.wind_speed <= 15, c, "wind_speed", "in [0, 15] m/s", self.wind_speed
+        )
+        _check(_finite(self.wind_from), c, "wind_from", "a finite angle in degrees", self.wind_from)
+        _check(self.turbulence in TURBULENCE, c, "turbulence", f"one of {TURBULENCE}", self.turbulence)
+        _check(
+            len(self.leader_roll_schedule) > 0 and all(_finite(r) and abs(r) <= 30 for r in self.leader_roll_schedule),
+            c,
+            "leader_roll_schedule",
+            "a non-empty list of roll angles within +-30 deg",
+            self.leader_roll_schedule,
+        )
+
+
 ACTIVATIONS = ("relu", "tanh", "elu", "sigmoid", "identity")
 
 

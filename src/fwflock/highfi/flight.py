@@ -1,0 +1,147 @@
+"""The transfer test (paper Sec. IV-C): a trained policy flies X8s in JSBSim, unchanged and decentralized.
+
+A leader flies a pre-planned roll-setpoint schedule with random airspeed changes; the followers start
+where the kinematic environment would spawn them (``ScenarioConfig``) and, once per decision step
+(``SimConfig.dt``, 1 s), each one builds its own observation (eqs. 2-3) from the states it receives,
+runs the policy on it alone, turns the action into roll and airspeed setpoints (eqs. 4-5), and
+hands them to its autopilot, which JSBSim flies at ``HighFiConfig.jsbsim_rate``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from fwflock.config import HighFiConfig, RewardConfig, ScenarioConfig, SimConfig
+from fwflock.eval.rollout import Flight
+from fwflock.highfi.uav import X8, LocalFrame
+from fwflock.mdp.env import FlockEnv
+from fwflock.mdp.observation import observe, unpad
+from fwflock.mdp.reward import compute_reward
+from fwflock.sim.kinematics import action_to_setpoint
+
+Actor = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
+"""``(s_e [1, 9], s_o [1, J, 5], mask [1, J]) -> action [1, 2]``: a PyTorch or ONNX actor."""
+
+
+@dataclass
+class HighFiFlight:
+    """A recorded JSBSim flight, one row per decision step, plus what only JSBSim knows."""
+
+    flight: Flight
+    altitude: np.ndarray
+    """``[T+1, 1+N]`` altitudes [m]."""
+    wall_s: float
+    """Wall time of the flight (JSBSim, autopilots and policy) [s]."""
+    duration: float
+    """Simulated time [s]."""
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.duration / self.wall_s
+
+
+def leader_setpoints(cfg: HighFiConfig, sim: SimConfig, steps: int, seed: int) -> np.ndarray:
+    """``[steps, 2]`` leader (phi_d [rad], v_d [m/s]): the roll schedule, and a new random speed
+    in [v_min, v_max] every ``leader_segment`` seconds."""
+    rng = np.random.default_rng(seed)
+    seg = max(1, round(cfg.leader_segment / sim.dt))
+    n_seg = -(-steps // seg)
+    rolls = np.radians(np.resize(np.array(cfg.leader_roll_schedule, dtype=float), n_seg))
+    speeds = rng.uniform(sim.v_min, sim.v_max, n_seg)
+    k = np.arange(steps) // seg
+    return np.stack([rolls[k], speeds[k]], axis=1)
+
+
+def _initial_states(cfg: HighFiConfig, sim: SimConfig, scenario: ScenarioConfig, seed: int) -> np.ndarray:
+    """``[1+N, 6]`` leader and follower states drawn as the kinematic environment spawns them."""
+    sc = dataclasses.replace(scenario, min_followers=cfg.followers, max_followers=cfg.followers)
+    env = FlockEnv(1, sim, sc, seed=seed)
+    env.reset()
+    return env.flock.state[0].detach().cpu().double().numpy()
+
+
+def fly_highfi(
+    actor: Actor,
+    cfg: HighFiConfig | None = None,
+    sim: SimConfig | None = None,
+    reward: RewardConfig | None = None,
+    scenario: ScenarioConfig | None = None,
+    seed: int = 0,
+    progress: Callable[[int, int], None] | None = None,
+) -> HighFiFlight:
+    """Fly one JSBSim flight of ``cfg.duration`` seconds with ``actor`` on every follower."""
+    cfg, sim = cfg or HighFiConfig(), sim or SimConfig()
+    reward, scenario = reward or RewardConfig(), scenario or ScenarioConfig()
+    steps = round(cfg.duration / sim.dt)
+    init = _initial_states(cfg, sim, scenario, seed)
+    frame = LocalFrame()
+    uavs = [
+        X8(
+            frame,
+            float(s[0]),
+            float(s[1]),
+            float(s[2]),
+            float(s[4]),
+            cfg.altitude,
+            cfg.jsbsim_rate,
+            cfg.wind_speed,
+            cfg.wind_from,
+            cfg.turbulence,
+            seed=seed * 101 + i,
+        )
+        for i, s in enumerate(init)
+    ]
+    lead_sp = leader_setpoints(cfg, sim, steps, seed)
+    n = cfg.followers
+    active = torch.ones(1, n, dtype=torch.bool)
+    states, alts, rewards, collided = [], [], [], []
+
+    def read() -> torch.Tensor:
+        rows = [(*u.state(), 0.0) for u in uavs]
+        alts.append([u.altitude for u in uavs])
+        return torch.tensor(rows, dtype=torch.float32)  # [1+N, 6]; column P (roll rate) unused here
+
+    t0 = time.perf_counter()
+    now = read()
+    states.append(now[:, :5].numpy())
+    for k in range(steps):
+        lsp = torch.tensor(lead_sp[k], dtype=torch.float32)
+        uavs[0].set_setpoints(float(lsp[0]), float(lsp[1]))
+        obs = observe(now[None, 0], lsp[None], now[None, 1:], active)
+        for i, (s_e, s_o) in unpad(obs).items():  # each follower decides alone, from its own view
+            with torch.no_grad():
+                a = actor(s_e[None], s_o[None], torch.ones(1, s_o.shape[0], dtype=torch.bool))[0]
+            a = torch.maximum(torch.minimum(a, uav_high(sim)), -uav_high(sim))
+            phi_d, v_d = action_to_setpoint(now[1 + i], a, sim).tolist()
+            uavs[1 + i].set_setpoints(phi_d, v_d)
+        for u in uavs:
+            u.run(sim.dt)
+        now = read()
+        states.append(now[:, :5].numpy())
+        r = compute_reward(observe(now[None, 0], lsp[None], now[None, 1:], active), reward)
+        rewards.append(r.total[0].numpy())
+        collided.append(r.collided[0].numpy())
+        if progress is not None:
+            progress(k + 1, steps)
+    wall = time.perf_counter() - t0
+    flight = Flight(
+        states=np.stack(states),
+        active=np.ones((steps + 1, n), dtype=bool),
+        reward=np.stack(rewards),
+        collided=np.stack(collided),
+    )
+    return HighFiFlight(flight, np.array(alts), wall, steps * sim.dt)
+
+
+def uav_high(sim: SimConfig) -> torch.Tensor:
+    """The action box's half-widths (a_r, a_v)."""
+    return torch.tensor([sim.max_roll_action, sim.max_speed_action])
+
+
+__all__ = ["HighFiFlight", "fly_highfi", "leader_setpoints"]

@@ -1,0 +1,166 @@
+"""One Skywalker X8 in JSBSim with its autopilot, in fwflock's flat frame.
+
+The aircraft (``aircraft/x8``) and its autopilot (``aircraft/x8/Systems/fwflock_autopilot.xml``)
+are JSBSim XML shipped with the package. The autopilot runs inside JSBSim at every integration
+step: roll-angle hold through the elevons, airspeed hold through the throttle, and altitude hold
+through pitch. Python only writes the setpoints and reads the state.
+
+Frames: JSBSim flies over the WGS84 ellipsoid; positions are mapped to a local flat frame at a
+shared origin with x pointing north and y pointing west, and the heading is psi = -psi_true. In
+that frame eq. (1)'s ``dx/dt = v cos(psi)``, ``dy/dt = v sin(psi)`` and ``dpsi/dt = -(g/v) tan(phi)``
+hold with JSBSim's roll angle phi (right wing down positive), so the policy sees what it was
+trained on.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from fwflock.config import ConfigError
+
+ROOT = Path(__file__).resolve().parent
+FT = 0.3048
+KT = 0.514444
+A_WGS84 = 6378137.0
+E2_WGS84 = 6.69437999014e-3
+TURBULENCE_SEVERITY = {"none": 0, "light": 3, "moderate": 4, "severe": 6}
+"""MIL-HDBK-1797 probability-of-exceedance index (JSBSim's ``turbulence/milspec/severity``)."""
+TURBULENCE_WIND20 = {"none": 0.0, "light": 15.0, "moderate": 30.0, "severe": 45.0}
+"""Wind speed at 20 ft [kt] for the low-altitude Dryden model, per MIL-F-8785C's light/moderate/severe."""
+
+
+def _jsbsim():
+    try:
+        import jsbsim
+    except ImportError as e:
+        raise ConfigError("the high-fidelity test needs JSBSim: pip install 'fwflock[highfi]'") from e
+    return jsbsim
+
+
+class LocalFrame:
+    """Latitude/longitude <-> the flat (north, west) frame around an origin, on the WGS84 ellipsoid."""
+
+    def __init__(self, lat0_deg: float = 47.0, lon0_deg: float = 8.0) -> None:
+        self.lat0, self.lon0 = math.radians(lat0_deg), math.radians(lon0_deg)
+        s = math.sin(self.lat0)
+        w = math.sqrt(1 - E2_WGS84 * s * s)
+        self.m = A_WGS84 * (1 - E2_WGS84) / w**3  # meridian radius of curvature
+        self.n = A_WGS84 / w  # prime-vertical radius of curvature
+
+    def to_xy(self, lat_rad: float, lon_rad: float) -> tuple[float, float]:
+        north = (lat_rad - self.lat0) * self.m
+        east = (lon_rad - self.lon0) * self.n * math.cos(self.lat0)
+        return north, -east
+
+    def to_latlon(self, x: float, y: float) -> tuple[float, float]:
+        """Degrees."""
+        lat = self.lat0 + x / self.m
+        lon = self.lon0 - y / (self.n * math.cos(self.lat0))
+        return math.degrees(lat), math.degrees(lon)
+
+
+class X8:
+    """One X8 with its autopilot.
+
+    Args:
+        frame: the shared local frame.
+        x, y, psi: initial position [m] and heading [rad] in fwflock's frame.
+        v: initial true airspeed [m/s].
+        altitude: altitude [m] (also the altitude-hold setpoint).
+        rate: JSBSim integration rate [Hz].
+        wind_speed, wind_from: steady wind [m/s], direction it blows from [deg from north].
+        turbulence: none, light, moderate or severe (Dryden, MIL-F-8785C).
+        seed: JSBSim's random seed (turbulence).
+    """
+
+    def __init__(
+        self,
+        frame: LocalFrame,
+        x: float,
+        y: float,
+        psi: float,
+        v: float,
+        altitude: float = 100.0,
+        rate: float = 100.0,
+        wind_speed: float = 0.0,
+        wind_from: float = 0.0,
+        turbulence: str = "none",
+        seed: int = 0,
+    ) -> None:
+        jsbsim = _jsbsim()
+        self.frame = frame
+        fdm = jsbsim.FGFDMExec(str(ROOT), None)
+        fdm.set_debug_level(0)
+        fdm.disable_output()
+        if not fdm.load_model("x8"):
+            raise RuntimeError(f"JSBSim could not load the X8 model from {ROOT}")
+        fdm.set_dt(1.0 / rate)
+        lat, lon = frame.to_latlon(x, y)
+        fdm["ic/lat-geod-deg"] = lat
+        fdm["ic/long-gc-deg"] = lon
+        fdm["ic/h-sl-ft"] = altitude / FT
+        fdm["ic/psi-true-deg"] = math.degrees(-psi) % 360.0
+        fdm["ic/vt-fps"] = v / FT
+        fdm["ic/phi-deg"] = 0.0
+        fdm["ic/gamma-deg"] = 0.0
+        # Steady wind: JSBSim takes the vector the air moves along (toward), in NED.
+        to = math.radians(wind_from + 180.0)
+        fdm["atmosphere/wind-north-fps"] = wind_speed * math.cos(to) / FT
+        fdm["atmosphere/wind-east-fps"] = wind_speed * math.sin(to) / FT
+        fdm["simulation/randomseed"] = int(seed)
+        if turbulence != "none":
+            fdm["atmosphere/turb-type"] = 3  # Milspec (Dryden)
+            fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_fps"] = TURBULENCE_WIND20[turbulence] * KT / FT
+            fdm["atmosphere/turbulence/milspec/severity"] = TURBULENCE_SEVERITY[turbulence]
+        if not fdm.run_ic():
+            raise RuntimeError("JSBSim failed to initialise the X8")
+        self.fdm = fdm
+        self.trim(v, altitude)
+        self.set_setpoints(0.0, v, altitude)
+
+    def trim(self, v: float, altitude: float) -> None:
+        """Level-flight trim at airspeed ``v``; seeds the autopilot's elevator and throttle bias."""
+        fdm = self.fdm
+        fdm["fcs/throttle-cmd-norm"] = 0.5
+        try:
+            fdm["simulation/do_simple_trim"] = 1
+            self.trimmed = True
+        except RuntimeError:  # trim did not converge: the autopilot integrators take over
+            self.trimmed = False
+        fdm["ap/elevator-trim"] = fdm["fcs/elevator-cmd-norm"]
+        fdm["ap/throttle-trim"] = fdm["fcs/throttle-cmd-norm"]
+        fdm["ap/enabled"] = 1
+        fdm["ap/integrator-trigger"] = 0
+
+    def set_setpoints(self, phi_d: float, v_d: float, altitude: float | None = None) -> None:
+        """Roll [rad], true airspeed [m/s] and, optionally, altitude [m] for the autopilot to hold."""
+        self.fdm["ap/roll-setpoint-rad"] = phi_d
+        self.fdm["ap/airspeed-setpoint-fps"] = v_d / FT
+        if altitude is not None:
+            self.fdm["ap/altitude-setpoint-ft"] = altitude / FT
+
+    def run(self, seconds: float) -> None:
+        """Advance JSBSim by ``seconds`` (a whole number of integration steps)."""
+        fdm = self.fdm
+        for _ in range(round(seconds / fdm.get_delta_t())):
+            fdm.run()
+
+    def state(self) -> tuple[float, float, float, float, float]:
+        """(x, y, psi, phi, v) in fwflock's frame: [m], [m], [rad], [rad], true airspeed [m/s]."""
+        f = self.fdm
+        x, y = self.frame.to_xy(f["position/lat-geod-rad"], f["position/long-gc-rad"])
+        psi = -f["attitude/psi-rad"]
+        psi = (psi + math.pi) % (2 * math.pi) - math.pi
+        return x, y, psi, f["attitude/phi-rad"], f["velocities/vt-fps"] * FT
+
+    @property
+    def altitude(self) -> float:
+        return self.fdm["position/h-sl-ft"] * FT
+
+    @property
+    def time(self) -> float:
+        return self.fdm["simulation/sim-time-sec"]
+
+
+__all__ = ["ROOT", "X8", "LocalFrame"]
