@@ -8,6 +8,7 @@ It returns ``action [B, 2]`` = (a_r [rad], a_v [m/s]).
 
 from __future__ import annotations
 
+import math
 import warnings
 from pathlib import Path
 
@@ -68,7 +69,8 @@ class OnnxActor:
         j = s_o.shape[-2]
         if j > self.others:
             raise ConfigError(f"this ONNX actor takes at most {self.others} other followers (got {j})")
-        s_e, s_o, mask = s_e.reshape(-1, 9), s_o.reshape(-1, j, 5), mask.reshape(-1, j)
+        m = math.prod(lead)  # explicit: with J = 0 a -1 would be ambiguous
+        s_e, s_o, mask = s_e.reshape(m, 9), s_o.reshape(m, j, 5), mask.reshape(m, j)
         if j < self.others:
             s_o = torch.nn.functional.pad(s_o, (0, 0, 0, self.others - j))
             mask = torch.nn.functional.pad(mask, (0, self.others - j))

@@ -11,6 +11,8 @@ Any leading batch shape works (e.g. ``[B, N, ...]`` for every follower of a floc
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import Tensor, nn
 
@@ -46,7 +48,8 @@ class FlockNet(nn.Module):
     def features(self, s_e: Tensor, s_o: Tensor, mask: Tensor) -> Tensor:
         lead = s_e.shape[:-1]
         s_e, s_o = self.normalizer(s_e, s_o)
-        emb = self.embedding(s_o.reshape(-1, *s_o.shape[-2:]), mask.reshape(-1, mask.shape[-1]))
+        m = math.prod(lead)  # explicit (J = 0 makes -1 ambiguous); symbolic under torch.export
+        emb = self.embedding(s_o.reshape(m, *s_o.shape[-2:]), mask.reshape(m, mask.shape[-1]))
         z = torch.cat((self.se_layer(s_e), emb.reshape(*lead, -1)), dim=-1)
         return self.trunk(z)
 

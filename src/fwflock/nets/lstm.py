@@ -43,9 +43,13 @@ class LSTMEmbedding(Embedding):
 
     @staticmethod
     def order(s_o: Tensor, mask: Tensor) -> Tensor:
-        """``[B, J]`` indices: padded rows first, then the real ones from farthest to nearest."""
-        dist = torch.hypot(s_o[..., 0], s_o[..., 1]).masked_fill(~mask, float("inf"))
-        return torch.argsort(dist, dim=-1, descending=True, stable=True)
+        """``[B, J]`` indices: padded rows first, then the real ones from farthest to nearest.
+
+        The order among padded rows (skipped anyway) and among exactly equal distances is unspecified;
+        a plain (not stable) sort is one that ONNX export supports.
+        """
+        dist = (s_o[..., 0] ** 2 + s_o[..., 1] ** 2).masked_fill(~mask, float("inf"))  # squared: same order
+        return torch.argsort(dist, dim=-1, descending=True)
 
     def forward(self, s_o: Tensor, mask: Tensor) -> Tensor:
         x = s_o.masked_fill(~mask.unsqueeze(-1), 0.0)

@@ -139,7 +139,7 @@
       <thruster file="x8_prop_13x8">
         <location unit="M"> <x> 0.30 </x> <y> 0.0 </y> <z> 0.0 </z> </location>
         <orient unit="DEG"> <roll> 0.0 </roll> <pitch> 0.0 </pitch> <yaw> 0.0 </yaw> </orient>
-        <sense> 1 </sense>
+        <sense> 1 </sense> <!-- see "propeller-sense" in the FCS: reaction torque/gyro off -->
         <p_factor> 0.0 </p_factor>
       </thruster>
     </engine>
@@ -218,13 +218,53 @@
       </pure_gain>
     </channel>
 
+    <!--
+      Throttle.  JSBSim's <electric_engine> delivers power = rating x throttle
+      at any shaft speed, and FGPropeller turns that into torque P/omega (with
+      omega floored at 1 rad/s near standstill), so a throttle step with the
+      prop stopped gives an unphysical one-step spin-up/thrust spike.  A real
+      brushless motor is current (torque) limited at low speed, so the power
+      reaching the engine is capped at Q_max * omega, Q_max = 0.8 N m
+      (~50 A on a Kv 600-700 motor).  The cap only acts below ~7000 rpm at
+      full throttle; in trimmed cruise (3500-5000 rpm, <25 % throttle) it is
+      inactive, so fcs/throttle-pos-norm = fcs/throttle-cmd-norm there.
+    -->
     <channel name="Throttle">
-      <pure_gain name="fcs/throttle-pos-norm-0">
-        <input>fcs/throttle-cmd-norm</input>
-        <gain> 1.0 </gain>
-        <clipto> <min> 0 </min> <max> 1 </max> </clipto>
+      <fcs_function name="fcs/motor-power-limit-norm">
+        <function>
+          <description>Q_max * omega / P_rated (omega below 0.01 rad/s counts as 1 rad/s, as in FGPropeller)</description>
+          <quotient>
+            <product>
+              <value> 0.8 </value>
+              <ifthen>
+                <lt>
+                  <property>propulsion/engine/propeller-rpm</property>
+                  <value> 0.0955 </value>
+                </lt>
+                <value> 1.0 </value>
+                <product>
+                  <property>propulsion/engine/propeller-rpm</property>
+                  <value> 0.10471976 </value>
+                </product>
+              </ifthen>
+            </product>
+            <value> 600.0 </value>
+          </quotient>
+        </function>
+      </fcs_function>
+      <fcs_function name="fcs/throttle-limited">
+        <function>
+          <min>
+            <max>
+              <property>fcs/throttle-cmd-norm</property>
+              <value> 0.0 </value>
+            </max>
+            <value> 1.0 </value>
+            <property>fcs/motor-power-limit-norm</property>
+          </min>
+        </function>
         <output>fcs/throttle-pos-norm</output>
-      </pure_gain>
+      </fcs_function>
     </channel>
 
   </flight_control>

@@ -9,10 +9,15 @@
   pitch/diameter ~0.6: static CT ~0.105, CP ~0.052, peak efficiency ~0.75
   near J = 0.6, zero thrust near J = 0.85, windmilling (CP < 0) above J ~0.95.
   Not a measured data set.
-  ixx: 13" blade pair (~25 g) plus motor rotor ~ 3e-4 kg m^2.
+  ixx: the physical value (13" blade pair ~25 g plus outrunner rotor) is about
+  3e-4 kg m^2.  JSBSim integrates the shaft speed with explicit Euler, and its
+  trim routine (FGPropulsion::GetSteadyState) does so with a 0.5 s step, which
+  diverges for ixx below ~6e-4 kg m^2 with this prop/motor.  1.0e-3 kg m^2 is
+  used: trim converges robustly, and the in-flight thrust response time
+  constant (~I w^2 / 3P) is ~1 s at cruise, ~0.3 s at full throttle.
 -->
 <propeller name="x8_prop_13x8" version="1.1">
-  <ixx unit="KG*M2"> 3.0e-04 </ixx>
+  <ixx unit="KG*M2"> 1.0e-03 </ixx>
   <diameter unit="IN"> 13.0 </diameter>
   <numblades> 2 </numblades>
   <gearratio> 1.0 </gearratio>
