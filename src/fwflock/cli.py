@@ -298,6 +298,74 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return 0 if err <= 1e-5 else 1
 
 
+def _highfi_config(args: argparse.Namespace):
+    from fwflock.config import HighFiConfig
+
+    kw = {"followers": args.followers, "duration": args.duration, "wind_speed": args.wind_speed}
+    kw.update(wind_from=args.wind_from, turbulence=args.turbulence)
+    return HighFiConfig(**kw)
+
+
+def _cmd_highfi(args: argparse.Namespace) -> int:
+    from fwflock.eval.policy import load_policy
+    from fwflock.highfi.run import run_batch, run_flight
+
+    cfg = _highfi_config(args)
+    if args.checkpoint != "rule":
+        load_policy(args.checkpoint)  # fail fast, with one line, on a bad checkpoint
+    if args.batch:
+        if args.workers < 1:
+            raise ConfigError(f"--workers must be >= 1 (got {args.workers})")
+        run_batch(args.checkpoint, args.out, cfg, args.seeds, args.winds, args.onnx, args.workers)
+        print(f"batch: {Path(args.out) / 'batch.md'}")
+        return 0
+    summary = run_flight(args.checkpoint, args.out, cfg, args.seed, args.onnx)
+    print(json.dumps({k: v for k, v in summary.items() if k != "highfi"}, indent=2))
+    out = Path(args.out)
+    print(f"figure: {out / 'highfi.png'}\ntrajectory: {out / 'trajectory.csv'}\nsummary: {out / 'summary.json'}")
+    return 0
+
+
+def _cmd_highfi_check(args: argparse.Namespace) -> int:
+    from fwflock.highfi.checks import step_responses, trim_table, turn_rates
+    from fwflock.highfi.plots import plot_step_responses
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    trims = trim_table()
+    print("| airspeed [m/s] | trimmed | alpha [deg] | elevator [-1..1] | throttle [0..1] |\n|---|---|---|---|---|")
+    for r in trims:
+        print(
+            f"| {r['speed']:g} | {r['trimmed']} | {r['alpha_deg']:.2f} | {r['elevator_norm']:.3f} "
+            f"| {r['throttle']:.3f} |"
+        )
+    steps = step_responses()
+    print("\n| step | from | to | rise time 10-90% [s] | overshoot [%] | settling time 5% [s] | final error |")
+    print("|---|---|---|---|---|---|---|")
+    for name, r in steps.items():
+        print(
+            f"| {name} | {r['from']:g} | {r['to']:g} | {r['rise_time_s']:.2f} | {r['overshoot_pct']:.1f} "
+            f"| {r['settling_time_s']:.2f} | {r['final_error']:.3g} |"
+        )
+    turns = turn_rates()
+    print("\n| airspeed [m/s] | bank [deg] | JSBSim turn rate [deg/s] | eq. (1) -(g/v) tan(phi) [deg/s] | gap [%] |")
+    print("|---|---|---|---|---|")
+    for r in turns:
+        print(
+            f"| {r['speed']:.2f} | {r['bank_deg']:.2f} | {r['jsbsim_rate_deg_s']:.3f} | {r['eq1_rate_deg_s']:.3f} "
+            f"| {r['gap_pct']:+.2f} |"
+        )
+    fig = plot_step_responses(steps, out / "step_responses.png")
+    doc = {
+        "trim": trims,
+        "steps": {k: {m: v for m, v in r.items() if m not in ("t", "y")} for k, r in steps.items()},
+        "turns": turns,
+    }
+    (out / "checks.json").write_text(json.dumps(doc, indent=2))
+    print(f"\nfigure: {fig}\nchecks: {out / 'checks.json'}")
+    return 0
+
+
 def _add_set(parser: argparse.ArgumentParser, configs: str) -> None:
     parser.add_argument(
         "--set",
@@ -376,6 +444,26 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--out", required=True, help="ONNX file to write")
     ex.add_argument("--others", type=int, default=9, help="padded neighbour rows J = N - 1 (default 9)")
     ex.set_defaults(func=_cmd_export)
+    hf = sub.add_parser("highfi", help="transfer test: the policy flies X8s in JSBSim, unchanged (Sec. IV-C)")
+    hf.add_argument(
+        "--checkpoint", required=True, help="policy file, run folder, shipped policy name, or 'rule' (the reference)"
+    )
+    hf.add_argument("--out", default="runs/highfi", help="output folder")
+    hf.add_argument("--seed", type=int, default=0, help="seed of the start positions, leader speeds, turbulence")
+    hf.add_argument("--followers", type=int, default=5, help="followers (1..10)")
+    hf.add_argument("--duration", type=float, default=200.0, help="flight time [s]")
+    hf.add_argument("--wind-speed", type=float, default=0.0, help="steady wind [m/s]")
+    hf.add_argument("--wind-from", type=float, default=270.0, help="direction the wind blows from [deg]")
+    hf.add_argument("--turbulence", default="none", help="none, light, moderate, severe (Dryden)")
+    hf.add_argument("--onnx", action="store_true", help="run the followers' policy on ONNX Runtime")
+    hf.add_argument("--batch", action="store_true", help="fly every --seeds x --winds and report the spread")
+    hf.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds for --batch")
+    hf.add_argument("--winds", type=float, nargs="+", default=[0.0, 3.0, 6.0], help="wind speeds for --batch")
+    hf.add_argument("--workers", type=int, default=2, help="worker processes for --batch")
+    hf.set_defaults(func=_cmd_highfi)
+    hc = sub.add_parser("highfi-check", help="X8 trim, autopilot step responses, turn rate against eq. (1)")
+    hc.add_argument("--out", default="runs/highfi-check", help="output folder")
+    hc.set_defaults(func=_cmd_highfi_check)
     nets = sub.add_parser("nets", help="list the set embeddings with the actor's and critic's parameter counts")
     nets.add_argument("--embedding", nargs="+", help="embeddings to list (default: all registered)")
     nets.set_defaults(func=_cmd_nets)

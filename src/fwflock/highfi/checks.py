@@ -49,11 +49,12 @@ def _metrics(t: np.ndarray, y: np.ndarray, y0: float, y1: float, band: float = 0
 
 
 def step_responses(v: float = 15.0, seconds: float = 20.0) -> dict[str, dict[str, Any]]:
-    """Roll 0 -> 20 deg, airspeed v -> v + 3 m/s, and altitude +10 m steps, each from level trim."""
+    """Roll 0 -> 20 deg, airspeed v -> v +- 3 m/s, and altitude +10 m steps, each from level trim."""
     out: dict[str, dict[str, Any]] = {}
     cases = {
         "roll": (lambda u: u.set_setpoints(math.radians(20), v), lambda u: math.degrees(u.state()[3]), 0.0, 20.0),
-        "airspeed": (lambda u: u.set_setpoints(0.0, v + 3), lambda u: u.state()[4], v, v + 3),
+        "airspeed up": (lambda u: u.set_setpoints(0.0, v + 3), lambda u: u.state()[4], v, v + 3),
+        "airspeed down": (lambda u: u.set_setpoints(0.0, v - 3), lambda u: u.state()[4], v, v - 3),
         "altitude": (lambda u: u.set_setpoints(0.0, v, 110.0), lambda u: u.altitude, 100.0, 110.0),
     }
     for name, (command, read, y0, y1) in cases.items():
@@ -103,7 +104,7 @@ def turn_rates(
                     "speed": v_m,
                     "jsbsim_rate_deg_s": math.degrees(rate),
                     "eq1_rate_deg_s": math.degrees(model),
-                    "gap_pct": 100 * (rate - model) / abs(model),
+                    "gap_pct": 100 * (abs(rate) - abs(model)) / abs(model),  # < 0: JSBSim turns slower
                 }
             )
     return rows

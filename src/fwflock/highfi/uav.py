@@ -35,6 +35,7 @@ def _jsbsim():
         import jsbsim
     except ImportError as e:
         raise ConfigError("the high-fidelity test needs JSBSim: pip install 'fwflock[highfi]'") from e
+    jsbsim.FGJSBBase().debug_lvl = 0  # no start-up banner
     return jsbsim
 
 

@@ -34,6 +34,13 @@
 
   Structural frame (JSBSim): x aft, y right, z up; origin at the CG, which is
   also the aerodynamic reference point (the published moments are about the CG).
+
+  Interface: commands fcs/elevator-cmd-norm, fcs/aileron-cmd-norm (-1..1),
+  fcs/throttle-cmd-norm (0..1).  JSBSim's trim (simulation/do_simple_trim 0/1)
+  leaves its elevator solution in fcs/pitch-trim-cmd-norm (summed with
+  fcs/elevator-cmd-norm below) and its throttle in fcs/throttle-cmd-norm.
+  Effector outputs: fcs/left-elevon-pos-rad, fcs/right-elevon-pos-rad,
+  fcs/elevator-pos-rad, fcs/aileron-pos-rad, fcs/throttle-pos-norm.
 -->
 <fdm_config name="Skywalker X8" version="2.0" release="BETA"
             xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance"
@@ -144,6 +151,10 @@
       </thruster>
     </engine>
   </propulsion>
+
+  <!-- fwflock autopilot (Systems/fwflock_autopilot.xml, maintained with fwflock.highfi.uav);
+       it runs before the FCS below and, with ap/enabled = 0, leaves the fcs/*-cmd-norm alone. -->
+  <system file="fwflock_autopilot"/>
 
   <flight_control name="X8 elevon FCS">
 
@@ -265,6 +276,21 @@
         </function>
         <output>fcs/throttle-pos-norm</output>
       </fcs_function>
+      <!--
+        Propeller reaction torque and gyroscopic moment are switched off
+        (propeller "sense" forced to 0; the XML <sense> only accepts +/-1).
+        Reasons: (1) the X8 has no rudder, and with a motor torque the
+        asymmetric roll trim needs a yaw control that does not exist, so
+        JSBSim's full trim (do_simple_trim = 1) fails on rdot; (2) the shaft
+        inertia above is inflated for numerical reasons, which would inflate
+        the gyroscopic moment too.  The real effect is small: ~0.13 N m of
+        roll torque in cruise vs. ~26 N m/rad of elevon roll authority.
+      -->
+      <pure_gain name="fcs/propeller-sense-override">
+        <input>fcs/throttle-cmd-norm</input>
+        <gain> 0.0 </gain>
+        <output>propulsion/engine/propeller-sense</output>
+      </pure_gain>
     </channel>
 
   </flight_control>

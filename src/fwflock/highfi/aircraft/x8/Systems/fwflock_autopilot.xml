@@ -19,16 +19,16 @@
   <property value="1.2">ap/gain/roll-kp</property>
   <property value="0.2">ap/gain/roll-ki</property>
   <property value="0.15">ap/gain/roll-rate-kd</property>
-  <property value="0.003">ap/gain/alt-kp</property>
-  <property value="0.0003">ap/gain/alt-ki</property>
-  <property value="0.01">ap/gain/climb-kd</property>
+  <property value="0.02">ap/gain/alt-kp</property>
+  <property value="0.0005">ap/gain/alt-ki</property>
+  <property value="0.1">ap/gain/climb-kd</property>
   <property value="1.5">ap/gain/pitch-kp</property>
   <property value="0.3">ap/gain/pitch-ki</property>
   <property value="0.1">ap/gain/pitch-rate-kd</property>
-  <property value="0.05">ap/gain/speed-kp</property>
-  <property value="0.01">ap/gain/speed-ki</property>
+  <property value="0.04">ap/gain/speed-kp</property>
+  <property value="0.006">ap/gain/speed-ki</property>
   <property value="1">ap/gain/roll-sign</property>
-  <property value="1">ap/gain/pitch-sign</property>
+  <property value="-1">ap/gain/pitch-sign</property>
 
   <channel name="roll hold">
     <summer name="ap/roll-error-rad">
@@ -139,16 +139,27 @@
       <input>ap/airspeed-setpoint-fps</input>
       <input>-velocities/vt-fps</input>
     </summer>
+    <!-- Anti-windup: hold the integrator while the throttle is saturated (last step's value). -->
+    <switch name="ap/airspeed-trigger">
+      <default value="ap/integrator-trigger"/>
+      <test logic="OR" value="1">
+        ap/throttle-unclipped LT 0
+        ap/throttle-unclipped GT 1
+      </test>
+    </switch>
     <pid name="ap/airspeed-pi">
       <input>ap/airspeed-error-fps</input>
       <kp>ap/gain/speed-kp</kp>
       <ki>ap/gain/speed-ki</ki>
       <kd>0</kd>
-      <trigger>ap/integrator-trigger</trigger>
+      <trigger>ap/airspeed-trigger</trigger>
     </pid>
-    <summer name="ap/throttle-raw">
+    <summer name="ap/throttle-unclipped">
       <input>ap/throttle-trim</input>
       <input>ap/airspeed-pi</input>
+    </summer>
+    <summer name="ap/throttle-raw">
+      <input>ap/throttle-unclipped</input>
       <clipto><min>0</min><max>1</max></clipto>
     </summer>
     <switch name="ap/throttle-out">

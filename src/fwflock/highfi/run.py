@@ -1,0 +1,141 @@
+"""``fwflock highfi``: one JSBSim flight with its figures and summary, or a batch over seeds x winds."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fwflock.config import HighFiConfig
+
+
+def _actor(checkpoint: str, onnx: bool, out: Path):
+    """(actor callable, sim, reward, name) for the followers: a policy on PyTorch or ONNX Runtime,
+    or, with ``checkpoint="rule"``, the rule-based reference controller."""
+    if checkpoint == "rule":
+        import torch
+
+        from fwflock.config import RewardConfig, SimConfig
+        from fwflock.eval.rule import rule_controller
+        from fwflock.mdp.observation import Observation
+
+        sim, reward = SimConfig(), RewardConfig()
+        rule = rule_controller(sim, reward)
+
+        def act(s_e, s_o, mask):  # one follower's view -> the controller's batched interface
+            obs = Observation(s_e[None], s_o[None], mask[None], torch.ones(1, s_e.shape[0], dtype=torch.bool))
+            return rule(obs)[0]
+
+        return act, sim, reward, "rule controller"
+    from fwflock.eval.policy import load_policy
+
+    pol = load_policy(checkpoint)
+    if not onnx:
+        return pol.actor, pol.sim, pol.reward, f"{pol.net.embedding} policy"
+    from fwflock.deploy import OnnxActor, export_onnx
+
+    return OnnxActor(export_onnx(pol.actor, out / "actor.onnx")), pol.sim, pol.reward, f"{pol.net.embedding} (ONNX)"
+
+
+def run_flight(checkpoint: str, out: str | Path, cfg: HighFiConfig, seed: int = 0, onnx: bool = False) -> dict:
+    """Fly once; write the figure, ``trajectory.csv`` and ``summary.json`` into ``out``; return the summary."""
+    import torch
+
+    from fwflock.eval.plots import plot_flight
+    from fwflock.eval.squad import flight_summary
+    from fwflock.highfi.flight import fly_highfi
+
+    torch.set_num_threads(1)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    actor, sim, reward, name = _actor(checkpoint, onnx, out)
+    hf = fly_highfi(actor, cfg, sim, reward, seed=seed)
+    title = (
+        f"JSBSim X8 x {cfg.followers + 1}, {name}; "
+        f"wind {cfg.wind_speed:g} m/s from {cfg.wind_from:g} deg, turbulence {cfg.turbulence}"
+    )
+    plot_flight(hf.flight, out / "highfi.png", reward, title=title)
+    hf.flight.write_csv(out / "trajectory.csv")
+    summary = {
+        "checkpoint": str(checkpoint),
+        "followers_run": name,
+        "runtime": "onnxruntime" if onnx else "pytorch",
+        "seed": seed,
+        "highfi": dataclasses.asdict(cfg),
+        **flight_summary(hf.flight, reward),
+        "altitude_min": float(hf.altitude.min()),
+        "altitude_max": float(hf.altitude.max()),
+        "wall_s": hf.wall_s,
+        "real_time_factor": hf.real_time_factor,
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def _batch_job(spec: dict[str, Any]) -> dict:
+    cfg = HighFiConfig(**{**spec["cfg"], "leader_roll_schedule": tuple(spec["cfg"]["leader_roll_schedule"])})
+    return run_flight(spec["checkpoint"], spec["out"], cfg, spec["seed"], spec["onnx"])
+
+
+def run_batch(
+    checkpoint: str,
+    out: str | Path,
+    cfg: HighFiConfig,
+    seeds: list[int],
+    winds: list[float],
+    onnx: bool = False,
+    workers: int = 2,
+    log=print,
+) -> Path:
+    """Every (seed, wind speed) flight, then the summary's mean and spread per wind speed."""
+    import multiprocessing as mp
+
+    out = Path(out)
+    specs = [
+        {
+            "checkpoint": checkpoint,
+            "out": str(out / f"wind{w:g}-seed{s}"),
+            "cfg": dataclasses.asdict(dataclasses.replace(cfg, wind_speed=w)),
+            "seed": s,
+            "onnx": onnx,
+        }
+        for w in winds
+        for s in seeds
+    ]
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+        results = list(pool.map(_batch_job, specs))
+    keys = ("mean_rho", "fraction_in_annulus", "min_distance", "collisions", "real_time_factor")
+    lines = [
+        f"# JSBSim transfer batch: {len(seeds)} seeds x wind speeds {winds}, turbulence {cfg.turbulence}",
+        "",
+        "| wind [m/s] | flights | " + " | ".join(keys) + " |",
+        "|---" * (len(keys) + 2) + "|",
+    ]
+    rows = []
+    for w in winds:
+        rs = [r for r, sp in zip(results, specs) if sp["cfg"]["wind_speed"] == w]
+        cells = []
+        row: dict[str, Any] = {"wind_speed": w, "flights": len(rs)}
+        for k in keys:
+            xs = np.array([float(r[k]) for r in rs])
+            xs = xs[np.isfinite(xs)]  # min_distance is NaN with a single follower
+            if xs.size == 0:
+                cells.append("-")
+                continue
+            m, sd = float(xs.mean()), float(xs.std(ddof=1)) if xs.size > 1 else 0.0
+            lo, hi = float(xs.min()), float(xs.max())
+            row[f"{k}_mean"], row[f"{k}_sd"], row[f"{k}_min"], row[f"{k}_max"] = m, sd, lo, hi
+            cells.append(f"{m:.3g} ± {sd:.2g} [{lo:.3g}, {hi:.3g}]")
+        rows.append(row)
+        lines.append(f"| {w:g} | {len(rs)} | " + " | ".join(cells) + " |")
+    (out / "batch.json").write_text(json.dumps({"rows": rows, "flights": results}, indent=2))
+    (out / "batch.md").write_text("\n".join(lines) + "\n")
+    log("\n".join(lines))
+    return out / "batch.md"
+
+
+__all__ = ["run_batch", "run_flight"]

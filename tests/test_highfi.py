@@ -1,0 +1,119 @@
+"""The JSBSim transfer test: the X8 trims, its autopilot responds within bounds, flights run."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("jsbsim")
+
+from fwflock.cli import main
+from fwflock.config import ConfigError, HighFiConfig
+from fwflock.highfi.checks import step_responses, trim_table, turn_rates
+from fwflock.highfi.run import run_batch, run_flight
+from fwflock.highfi.uav import X8, LocalFrame
+
+
+def test_x8_trims_in_level_flight_at_12_15_18():
+    for row in trim_table((12.0, 15.0, 18.0)):
+        assert row["trimmed"], row
+        assert 0.0 < row["throttle"] < 1.0 and -5.0 < row["alpha_deg"] < 12.0, row
+    # Trimmed flight stays put for 30 s with the autopilot holding the trim point.
+    u = X8(LocalFrame(), 0.0, 0.0, 0.0, 15.0, 100.0)
+    u.run(30.0)
+    assert abs(u.altitude - 100.0) < 1.0 and abs(u.state()[4] - 15.0) < 0.2 and abs(u.state()[3]) < 0.01
+
+
+def test_autopilot_step_responses_within_bounds():
+    r = step_responses()
+    assert r["roll"]["overshoot_pct"] < 10 and r["roll"]["settling_time_s"] < 3.0
+    for k in ("airspeed up", "airspeed down"):
+        assert r[k]["overshoot_pct"] < 10 and r[k]["settling_time_s"] < 8.0, (k, r[k])
+    assert r["altitude"]["overshoot_pct"] < 10 and r["altitude"]["settling_time_s"] < 20.0
+    for k, v in r.items():
+        assert abs(v["final_error"]) < 0.05 * abs(v["to"] - v["from"]), (k, v["final_error"])
+
+
+def test_turn_rate_is_close_to_eq1():
+    for row in turn_rates((20.0,), (15.0,)):
+        assert abs(row["bank_deg"] - 20.0) < 0.5
+        assert row["jsbsim_rate_deg_s"] < 0  # right bank: psi decreases in fwflock's frame, as in eq. (1)
+        assert -15.0 < row["gap_pct"] < 0.0  # no rudder: a steady sideslip makes the turn a little slower
+
+
+def test_frame_round_trip():
+    frame = LocalFrame()
+    lat, lon = frame.to_latlon(123.0, -456.0)
+    x, y = frame.to_xy(math.radians(lat), math.radians(lon))
+    assert x == pytest.approx(123.0, abs=1e-6) and y == pytest.approx(-456.0, abs=1e-6)
+
+
+def test_short_flight_keeps_rho_bounded(tmp_path):
+    cfg = HighFiConfig(followers=2, duration=30.0)
+    s = run_flight("rule", tmp_path / "rule", cfg, seed=1)
+    assert s["steps"] == 30 and s["collisions"] == 0
+    rows = list(csv_rows(tmp_path / "rule" / "trajectory.csv"))
+    assert len(rows) == 31 * 3 and rows[0]["role"] == "leader"
+    rho = rho_series(rows)
+    assert rho.max() < 200.0 and rho[-1].mean() < rho[0].mean()  # closing in on the leader
+    assert s["altitude_min"] > 95.0 and s["altitude_max"] < 105.0
+    # The shipped policy, unchanged, flies the same scenario to the end with finite states.
+    p = run_flight("semp", tmp_path / "semp", cfg, seed=1)
+    assert p["steps"] == 30 and math.isfinite(p["mean_rho"]) and p["mean_rho"] < 1000.0
+    assert (tmp_path / "semp" / "highfi.png").stat().st_size > 10_000
+
+
+def csv_rows(path):
+    import csv
+
+    with open(path, newline="") as fh:
+        yield from csv.DictReader(fh)
+
+
+def rho_series(rows):
+    steps = sorted({int(r["step"]) for r in rows})
+    out = []
+    for t in steps:
+        rs = [r for r in rows if int(r["step"]) == t]
+        lead = next(r for r in rs if r["role"] == "leader")
+        out.append(
+            [
+                math.hypot(float(r["x"]) - float(lead["x"]), float(r["y"]) - float(lead["y"]))
+                for r in rs
+                if r["role"] == "follower"
+            ]
+        )
+    return np.array(out)
+
+
+def test_onnx_followers_fly_like_pytorch(tmp_path):
+    pytest.importorskip("onnxruntime")
+    cfg = HighFiConfig(followers=2, duration=8.0)
+    run_flight("semp", tmp_path / "pt", cfg, seed=2)
+    b = run_flight("semp", tmp_path / "onnx", cfg, seed=2, onnx=True)
+    assert b["runtime"] == "onnxruntime" and (tmp_path / "onnx" / "actor.onnx").exists()
+    ra = rho_series(list(csv_rows(tmp_path / "pt" / "trajectory.csv")))
+    rb = rho_series(list(csv_rows(tmp_path / "onnx" / "trajectory.csv")))
+    np.testing.assert_allclose(ra, rb, atol=0.05)
+
+
+def test_turbulence_is_seeded_and_batch_reports_spread(tmp_path):
+    cfg = HighFiConfig(followers=1, duration=6.0, wind_speed=4.0, turbulence="moderate")
+    a = run_flight("rule", tmp_path / "a", cfg, seed=3)
+    b = run_flight("rule", tmp_path / "b", cfg, seed=3)
+    c = run_flight("rule", tmp_path / "c", cfg, seed=4)
+    assert a["mean_rho"] == b["mean_rho"] and a["mean_rho"] != c["mean_rho"]
+    md = run_batch("rule", tmp_path / "batch", HighFiConfig(followers=1, duration=4.0), [0, 1], [0.0, 5.0], log=print)
+    doc = json.loads((tmp_path / "batch" / "batch.json").read_text())
+    assert [r["wind_speed"] for r in doc["rows"]] == [0.0, 5.0] and len(doc["flights"]) == 4
+    assert "| 5 | 2 |" in md.read_text()
+
+
+def test_highfi_config_and_cli_errors():
+    with pytest.raises(ConfigError, match=r"HighFiConfig\.turbulence"):
+        HighFiConfig(turbulence="hurricane")
+    with pytest.raises(ConfigError, match=r"HighFiConfig\.wind_speed"):
+        HighFiConfig(wind_speed=40.0)
+    assert main(["highfi", "--checkpoint", "rule", "--followers", "0"]) == 2
+    assert main(["highfi", "--checkpoint", "/nonexistent"]) == 2
