@@ -98,15 +98,27 @@ def test_onnx_followers_fly_like_pytorch(tmp_path):
     np.testing.assert_allclose(ra, rb, atol=0.05)
 
 
-def test_turbulence_is_seeded_and_batch_reports_spread(tmp_path):
-    cfg = HighFiConfig(followers=1, duration=6.0, wind_speed=4.0, turbulence="moderate")
-    a = run_flight("rule", tmp_path / "a", cfg, seed=3)
-    b = run_flight("rule", tmp_path / "b", cfg, seed=3)
-    c = run_flight("rule", tmp_path / "c", cfg, seed=4)
-    assert a["mean_rho"] == b["mean_rho"] and a["mean_rho"] != c["mean_rho"]
-    md = run_batch("rule", tmp_path / "batch", HighFiConfig(followers=1, duration=4.0), [0, 1], [0.0, 5.0], log=print)
+def _fly_x8(seconds=5.0, **kw):
+    u = X8(LocalFrame(), 0.0, 0.0, 0.0, 15.0, 100.0, **kw)
+    u.run(seconds)
+    return u
+
+
+def test_wind_drifts_the_track_and_turbulence_is_seeded():
+    calm = _fly_x8(10.0)
+    windy = _fly_x8(10.0, wind_speed=6.0, wind_from=270.0)  # from the west: the air moves east, -y here
+    assert windy.fdm["atmosphere/wind-east-fps"] > 0 and windy.state()[1] < calm.state()[1] - 5.0
+    turb = [_fly_x8(turbulence="moderate", seed=s).fdm["atmosphere/turb-north-fps"] for s in (0, 0, 1)]
+    assert turb[0] == turb[1] and turb[0] != turb[2] and turb[0] != 0.0
+    assert calm.fdm["atmosphere/turb-north-fps"] == 0.0
+
+
+def test_batch_reports_spread_over_seeds_and_winds(tmp_path):
+    md = run_batch("rule", tmp_path / "batch", HighFiConfig(followers=2, duration=8.0), [0, 1], [0.0, 5.0], log=print)
     doc = json.loads((tmp_path / "batch" / "batch.json").read_text())
     assert [r["wind_speed"] for r in doc["rows"]] == [0.0, 5.0] and len(doc["flights"]) == 4
+    by_wind = [[f["mean_rho"] for f in doc["flights"] if f["highfi"]["wind_speed"] == w] for w in (0.0, 5.0)]
+    assert by_wind[0] != by_wind[1]  # the wind changes the flights
     assert "| 5 | 2 |" in md.read_text()
 
 

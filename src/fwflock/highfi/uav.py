@@ -72,7 +72,7 @@ class X8:
         rate: JSBSim integration rate [Hz].
         wind_speed, wind_from: steady wind [m/s], direction it blows from [deg from north].
         turbulence: none, light, moderate or severe (Dryden, MIL-F-8785C).
-        seed: JSBSim's random seed (turbulence).
+        seed: seed (>= 0) of JSBSim's random generators (turbulence).
     """
 
     def __init__(
@@ -105,20 +105,27 @@ class X8:
         fdm["ic/vt-fps"] = v / FT
         fdm["ic/phi-deg"] = 0.0
         fdm["ic/gamma-deg"] = 0.0
-        # Steady wind: JSBSim takes the vector the air moves along (toward), in NED.
-        to = math.radians(wind_from + 180.0)
-        fdm["atmosphere/wind-north-fps"] = wind_speed * math.cos(to) / FT
-        fdm["atmosphere/wind-east-fps"] = wind_speed * math.sin(to) / FT
-        fdm["simulation/randomseed"] = int(seed)
-        if turbulence != "none":
-            fdm["atmosphere/turb-type"] = 3  # Milspec (Dryden)
-            fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_fps"] = TURBULENCE_WIND20[turbulence] * KT / FT
-            fdm["atmosphere/turbulence/milspec/severity"] = TURBULENCE_SEVERITY[turbulence]
+        # JSBSim seeds C's srand(), where 0 and 1 give the same sequence: shift to >= 1.
+        fdm["simulation/randomseed"] = int(seed) + 1
+        fdm["atmosphere/randomseed"] = int(seed) + 1  # the turbulence generator has its own seed
         if not fdm.run_ic():
             raise RuntimeError("JSBSim failed to initialise the X8")
         self.fdm = fdm
         self.trim(v, altitude)
         self.set_setpoints(0.0, v, altitude)
+        # Wind and turbulence start after the still-air trim (run_ic() and the trim reset the wind to
+        # the initial condition's, which keeps the ground speed, not the airspeed): at t = 0 the
+        # airspeed steps by the wind's component along the heading, and the autopilot recovers
+        # within a few seconds (a gust at the start; see README).
+        to = math.radians(wind_from + 180.0)  # the air moves toward this direction
+        fdm["atmosphere/wind-north-fps"] = wind_speed * math.cos(to) / FT
+        fdm["atmosphere/wind-east-fps"] = wind_speed * math.sin(to) / FT
+        if turbulence != "none":
+            fdm["atmosphere/turb-type"] = 3  # Milspec (Dryden)
+            fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = TURBULENCE_WIND20[turbulence] * KT / FT
+            fdm["atmosphere/turbulence/milspec/severity"] = TURBULENCE_SEVERITY[turbulence]
+        else:
+            fdm["atmosphere/turb-type"] = 0
 
     def trim(self, v: float, altitude: float) -> None:
         """Level-flight trim at airspeed ``v``; seeds the autopilot's elevator and throttle bias."""
