@@ -376,6 +376,14 @@ def _add_set(parser: argparse.ArgumentParser, configs: str) -> None:
     )
 
 
+def _add_source(parser: argparse.ArgumentParser) -> None:
+    """--checkpoint or --controller: what flies the followers (see :func:`_policy_source`)."""
+    parser.add_argument(
+        "--checkpoint", help="policy file, run folder, actor.safetensors, or a shipped policy name (semp)"
+    )
+    parser.add_argument("--controller", choices=EVAL_CONTROLLERS, help="a non-learned controller instead")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fwflock", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -405,8 +413,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_set(train, "TrainConfig/NetConfig/SimConfig/ScenarioConfig/RewardConfig")
     train.set_defaults(func=_cmd_train)
     ev = sub.add_parser("evaluate", help="the paper's test protocol: reward and collision rate per squad size")
-    ev.add_argument("--checkpoint", help="policy file, run folder, actor.safetensors, or a shipped policy name (semp)")
-    ev.add_argument("--controller", choices=EVAL_CONTROLLERS, help="a non-learned controller instead")
+    _add_source(ev)
     ev.add_argument("--followers", type=int, nargs="+", default=[4, 6, 8, 10], help="squad sizes n")
     ev.add_argument("--episodes", type=int, default=200, help="flocks per n")
     ev.add_argument("--steps", type=int, default=180, help="steps per episode")
@@ -415,8 +422,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--threads", type=int, default=1, help="torch threads")
     ev.set_defaults(func=_cmd_evaluate)
     sq = sub.add_parser("squad", help="the dynamic-squad test (Fig. 5): 4 followers, 4 more join at step 100")
-    sq.add_argument("--checkpoint", help="policy file, run folder, actor.safetensors, or a shipped policy name (semp)")
-    sq.add_argument("--controller", choices=EVAL_CONTROLLERS, help="a non-learned controller instead")
+    _add_source(sq)
     sq.add_argument("--out", default="runs/squad", help="output folder")
     sq.add_argument("--seed", type=int, default=0, help="random seed of the flight")
     sq.add_argument("--initial", type=int, default=4, help="followers from step 0")
