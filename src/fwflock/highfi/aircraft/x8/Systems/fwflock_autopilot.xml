@@ -24,7 +24,7 @@
   <property value="0.1">ap/gain/climb-kd</property>
   <property value="1.5">ap/gain/pitch-kp</property>
   <property value="0.3">ap/gain/pitch-ki</property>
-  <property value="0.1">ap/gain/pitch-rate-kd</property>
+  <property value="0.2">ap/gain/pitch-rate-kd</property>
   <property value="0.04">ap/gain/speed-kp</property>
   <property value="0.006">ap/gain/speed-ki</property>
   <property value="1">ap/gain/roll-sign</property>
