@@ -27,6 +27,13 @@ def _check_report(out, methods, seeds):
         (m, s) for m in methods for s in seeds
     )
     assert "semp (paper)" in (report / "table2.md").read_text()
+    # Each run's curve and policy come back with its result (a Ray worker's disk is not the driver's).
+    from fwflock.eval.policy import load_policy
+
+    for m in methods:
+        pol = load_policy(report / "policies" / f"{m}-seed{seeds[0]}.safetensors")
+        assert pol.net.embedding == m and pol.info["episodes"] == 2
+    assert all(r["curve"] for r in runs if r["run"])
 
 
 def test_reproduce_micro_on_a_process_pool(tmp_path, capsys):

@@ -68,7 +68,7 @@ def _job(spec: dict[str, Any]) -> dict[str, Any]:
     import torch
 
     from fwflock.eval.evaluate import evaluate_policy
-    from fwflock.eval.policy import load_policy
+    from fwflock.eval.policy import load_policy, package_run
     from fwflock.train.settings import Settings, run_name
     from fwflock.train.trainer import CHECKPOINT, Trainer
 
@@ -95,14 +95,22 @@ def _job(spec: dict[str, Any]) -> dict[str, Any]:
             pol.actor, n, spec["eval_episodes"], spec["eval_steps"], spec["eval_seed"], st.sim, st.reward
         )
         evals[str(n)] = {k: v.tolist() for k, v in res._asdict().items()}
+    # The run folder stays where the job ran (on a Ray cluster: a worker's disk); the report needs
+    # only the learning curve and the policy, so they travel back with the result.
+    run_dir = out / run_name(emb, seed)
+    with open(run_dir / "metrics.csv", newline="") as fh:
+        curve = [(int(r["episode"]), float(r["charts/avg_reward"])) for r in csv.DictReader(fh)]
+    policy = package_run(run_dir, out / "policy.safetensors").read_bytes()
     return {
         "embedding": emb,
         "seed": seed,
-        "run": str(out / run_name(emb, seed)),
+        "run": str(run_dir),
         "episodes": trainer.episode,
         "train_wall_s": trainer.wall,
         "job_wall_s": time.perf_counter() - t0,
         "eval": evals,
+        "curve": curve,
+        "policy": policy,
     }
 
 
@@ -184,10 +192,14 @@ def reproduce(
     log(f"reproduce ({preset}): {len(specs)} runs of {train.episodes} episodes, {rp.eval_episodes} test flocks per n")
     t0 = time.perf_counter()
     results = _run_jobs(specs, workers, ray_address, log)
+    report = out / "report"
+    (report / "policies").mkdir(parents=True, exist_ok=True)
+    for r in results:  # each run's trained actor, as a policy file in the report
+        path = report / "policies" / f"{r['embedding']}-seed{r['seed']}.safetensors"
+        path.write_bytes(r.pop("policy"))
+        r["policy"] = str(path)
     results.append(_rule_result(rp, eval_seed))
     wall = time.perf_counter() - t0
-    report = out / "report"
-    report.mkdir(parents=True, exist_ok=True)
     doc = {"preset": preset, "train": dataclasses.asdict(train), "eval_seed": eval_seed, "wall_s": wall}
     (report / "results.json").write_text(json.dumps({**doc, "runs": results}))
     files = {"results": report / "results.json"}
@@ -207,7 +219,7 @@ def _rule_result(rp: ReproPreset, eval_seed: int) -> dict[str, Any]:
     for n in rp.followers:
         res = evaluate_policy(rule_controller(), n, rp.eval_episodes, rp.eval_steps, eval_seed)
         evals[str(n)] = {k: v.tolist() for k, v in res._asdict().items()}
-    return {"embedding": "rule", "seed": None, "run": None, "episodes": 0, "eval": evals}
+    return {"embedding": "rule", "seed": None, "run": None, "policy": None, "episodes": 0, "eval": evals}
 
 
 def _stats(xs: list[float]) -> tuple[float, float]:
@@ -298,13 +310,7 @@ def plot_learning_curves(results: list[dict[str, Any]], path: Path) -> Path:
 
     fig, ax = plt.subplots(figsize=(6, 4), constrained_layout=True)
     for m in EMBEDDING_ORDER:
-        curves = []
-        for r in results:
-            if r["embedding"] != m or not r["run"]:
-                continue
-            with open(Path(r["run"]) / "metrics.csv", newline="") as fh:
-                rows = list(csv.DictReader(fh))
-            curves.append([(int(x["episode"]), float(x["charts/avg_reward"])) for x in rows])
+        curves = [r["curve"] for r in results if r["embedding"] == m and r.get("curve")]
         if not curves:
             continue
         k = min(len(c) for c in curves)
@@ -363,7 +369,7 @@ def _squad_figure(results: list[dict[str, Any]], rp: ReproPreset, report: Path) 
 
         ctrl, sim, reward, name = rule_controller(), SimConfig(), RewardConfig(), "rule"
     else:
-        pol = load_policy(pick["run"])
+        pol = load_policy(pick["policy"])
         ctrl, sim, reward, name = (
             as_controller(pol.actor),
             pol.sim,
