@@ -231,9 +231,9 @@ class RuleConfig:
     """Radial pull toward rho* = (d1 + d2) / 2: desired radial speed per metre of error [1/s]."""
     max_radial_speed: float = 6.0
     """Cap of the radial correction [m/s]."""
-    separation_radius: float = 15.0
+    separation_radius: float = 20.0
     """Other followers closer than this push the follower away [m]."""
-    separation_gain: float = 2.0
+    separation_gain: float = 3.0
     """Push at distance d: gain * (radius / d - 1), along the line between the two [m/s]."""
     heading_gain: float = 0.3
     """Desired turn rate per radian of heading error [1/s]."""
