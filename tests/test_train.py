@@ -219,3 +219,21 @@ def test_stacked_adam_one_run_matches_torch_adam():
             o.step()
     for a, b in zip(actor.parameters(), twin.parameters()):
         torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+
+
+def test_step_together_equals_separate_steps():
+    from fwflock.train.optim import step_together
+
+    torch.manual_seed(0)
+    a, b = torch.nn.Parameter(torch.randn(2, 3)), torch.nn.Parameter(torch.randn(2, 5))
+    a2, b2 = torch.nn.Parameter(a.detach().clone()), torch.nn.Parameter(b.detach().clone())
+    opt_a, opt_b = StackedAdam([a], 2, lr=1e-2), StackedAdam([b], 2, lr=1e-3)
+    ref_a, ref_b = StackedAdam([a2], 2, lr=1e-2), StackedAdam([b2], 2, lr=1e-3)
+    mask = torch.tensor([True, False])
+    for _ in range(3):
+        ga, gb = torch.randn(2, 3), torch.randn(2, 5)
+        a.grad, b.grad, a2.grad, b2.grad = ga, gb, ga.clone(), gb.clone()
+        step_together([(opt_a, mask), (opt_b, None)])
+        ref_a.step(active=mask)
+        ref_b.step()
+    assert torch.equal(a, a2) and torch.equal(b, b2)

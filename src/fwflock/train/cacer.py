@@ -20,7 +20,7 @@ import torch
 from torch import Tensor, nn
 
 from fwflock.nets.population import Population
-from fwflock.train.optim import StackedAdam
+from fwflock.train.optim import StackedAdam, step_together
 from fwflock.train.replay import Batch
 
 
@@ -118,8 +118,8 @@ class Learner:
         self.critic_opt.zero_grad(set_to_none=True)
         (critic_loss.sum() + actor_loss.sum()).backward()  # runs and networks do not share weights
         n_pos = positive.sum(1)
-        self.actor_opt.step(active=n_pos > 0)  # line 23: no actor step for a run without delta > 0
-        self.critic_opt.step()
+        # Line 23: no actor step for a run without delta > 0; both networks' steps in one call.
+        step_together([(self.actor_opt, n_pos > 0), (self.critic_opt, None)])
         return UpdateStats(critic_loss.detach(), actor_loss.detach(), n_pos / positive.shape[1])
 
     def state_dict(self) -> dict:

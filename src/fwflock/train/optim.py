@@ -25,14 +25,14 @@ def _adam_step(
     exp_avgs: list[Tensor],
     exp_avg_sqs: list[Tensor],
     steps: list[Tensor],
-    active: Tensor,
-    lr: float,
+    actives: list[Tensor],
+    lrs: list[float],
     beta1: float,
     beta2: float,
     eps: float,
 ) -> None:
-    """In place: one Adam step where ``active [P]``; each run's slice sits on a parameter's dim 0."""
-    for p, g, m, v, t in zip(params, grads, exp_avgs, exp_avg_sqs, steps):
+    """In place: one Adam step per tensor where its ``active [P]``; a run's slice sits on dim 0."""
+    for p, g, m, v, t, active, lr in zip(params, grads, exp_avgs, exp_avg_sqs, steps, actives, lrs):
         t.add_(active.to(t.dtype))
         on = active.reshape((-1,) + (1,) * (p.dim() - 1))  # [P, 1, ...]; [1, 1, ...] for one run
         bc1 = (1 - beta1**t).reshape(on.shape)  # bias corrections; t >= 1 wherever ``on``
@@ -43,6 +43,36 @@ def _adam_step(
         p.copy_(torch.where(on, stepped, p))
         m.copy_(torch.where(on, m_new, m))
         v.copy_(torch.where(on, v_new, v))
+
+
+_compiled_step = None
+
+
+def step_together(steps: list[tuple[StackedAdam, Tensor | None]]) -> None:
+    """Step several :class:`StackedAdam` optimizers (each with its own ``active`` mask) in one call.
+
+    The same update as calling each one's :meth:`StackedAdam.step`; with ``compile``, one compiled
+    call instead of one per optimizer (the per-call overhead is most of an optimizer step here).
+    """
+    global _compiled_step
+    lists: tuple[list, ...] = ([], [], [], [], [], [], [])
+    hyper = set()
+    for opt, active in steps:
+        for part, more in zip(lists, opt._gather(active)):
+            part.extend(more)
+        hyper.update((*g["betas"], g["eps"]) for g in opt.param_groups)
+    if not lists[0]:
+        return
+    if len(hyper) != 1:
+        raise ValueError("step_together needs the same betas and eps in every optimizer")
+    beta1, beta2, eps = hyper.pop()
+    fn = _adam_step
+    if any(opt.compile for opt, _ in steps):
+        if _compiled_step is None:
+            _compiled_step = torch.compile(_adam_step, dynamic=False)
+        fn = _compiled_step
+    with torch.no_grad():
+        fn(*lists, beta1, beta2, eps)
 
 
 class StackedAdam(torch.optim.Optimizer):
@@ -66,15 +96,17 @@ class StackedAdam(torch.optim.Optimizer):
     ) -> None:
         super().__init__(list(params), {"lr": lr, "betas": betas, "eps": eps})
         self.runs = runs
-        self._fn = torch.compile(_adam_step, dynamic=False) if compile else _adam_step
+        self.compile = compile
 
-    @torch.no_grad()
-    def step(self, active: Tensor | None = None) -> None:  # type: ignore[override]
-        """One Adam step for the runs where ``active [P]`` is True (all runs if None)."""
+    def _gather(self, active: Tensor | None) -> tuple[list, ...]:
+        """The tensors of one step: params, grads, moments, step counts, masks and learning rates."""
+        out: tuple[list, ...] = ([], [], [], [], [], [], [])
         for group in self.param_groups:
             params = [p for p in group["params"] if p.grad is not None]
             if not params:
                 continue
+            dev = params[0].device
+            on = torch.ones(self.runs, dtype=torch.bool, device=dev) if active is None else active.to(dev)
             for p in params:
                 st = self.state[p]
                 if not st:
@@ -83,17 +115,11 @@ class StackedAdam(torch.optim.Optimizer):
                     st["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
                 elif st["step"].dim() == 0:  # a torch.optim.Adam state: one run, scalar count
                     st["step"] = st["step"].reshape(1).to(torch.float32)
-            dev = params[0].device
-            on = torch.ones(self.runs, dtype=torch.bool, device=dev) if active is None else active.to(dev)
-            states = [self.state[p] for p in params]
-            self._fn(
-                params,
-                [p.grad for p in params],
-                [st["exp_avg"] for st in states],
-                [st["exp_avg_sq"] for st in states],
-                [st["step"] for st in states],
-                on,
-                group["lr"],
-                *group["betas"],
-                group["eps"],
-            )
+                for part, x in zip(out, (p, p.grad, st["exp_avg"], st["exp_avg_sq"], st["step"], on, group["lr"])):
+                    part.append(x)
+        return out
+
+    @torch.no_grad()
+    def step(self, active: Tensor | None = None) -> None:  # type: ignore[override]
+        """One Adam step for the runs where ``active [P]`` is True (all runs if None)."""
+        step_together([(self, active)])
