@@ -167,7 +167,7 @@ def test_package_a_training_run_into_a_policy_file(tmp_path, capsys):
         assert torch.equal(a, b)
 
 
-@pytest.mark.parametrize("name", ["semp"])
+@pytest.mark.parametrize("name", ["semp", "cnnmp", "lstm", "sa"])
 def test_shipped_policy_loads_by_name_and_flies(name):
     from fwflock.eval.policy import SHIPPED
 

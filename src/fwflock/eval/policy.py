@@ -164,6 +164,7 @@ def package_run(run: str | Path, out: str | Path) -> Path:
         "final_avg_reward_100ep": float(last["charts/avg_reward"]),
         "final_collision_rate_100ep": float(last["charts/collision_rate"]),
         "train": cfg["train"],
+        "trained_with": [f"{e}__seed{sd}" for e in cfg["embeddings"] for sd in cfg["seeds"]],
         "torch": cfg.get("torch"),
         "machine": _machine(),
     }
@@ -183,8 +184,8 @@ def write_model_card(folder: str | Path = SHIPPED) -> Path:
         "preset named: its numbers are not the paper's converged result.",
         "",
         "| file | embedding | preset | seed | episodes trained / planned | wall time | G_Avg, last 100 episodes |"
-        " collision rate, last 100 episodes | machine | torch |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        " collision rate, last 100 episodes | runs in the same process | machine | torch |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for path in sorted(folder.glob("*.safetensors")):
         pol = load_policy(path)
@@ -194,12 +195,15 @@ def write_model_card(folder: str | Path = SHIPPED) -> Path:
         lines.append(
             f"| {path.name} | {pol.net.embedding} | {i.get('preset')} | {i.get('seed')} | {done} / {planned}{share} "
             f"| {i.get('train_wall_s', 0) / 3600:.2f} h | {i.get('final_avg_reward_100ep', math.nan):.1f} "
-            f"| {i.get('final_collision_rate_100ep', math.nan):.3f}% | {i.get('machine')} | {i.get('torch')} |"
+            f"| {i.get('final_collision_rate_100ep', math.nan):.3f}% | {', '.join(i.get('trained_with', []))} "
+            f"| {i.get('machine')} | {i.get('torch')} |"
         )
     lines += [
         "",
         "Training settings are the `paper` preset (Sec. IV-A and Table I; see the README) unless the",
-        "preset column says otherwise; the full settings are in each file's `info.train` metadata.",
+        "preset column says otherwise; the full settings are in each file's `info.train` metadata. Runs",
+        "trained in one process share its wall time (they step in lockstep), and every run here shared",
+        "the 2-core machine with other jobs, so wall times are not speed measurements.",
         "",
     ]
     card = folder / "MODEL_CARD.md"
