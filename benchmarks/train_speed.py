@@ -5,7 +5,9 @@ Usage:
 
 For each embedding and population size P it measures, in this run and side by side:
 
-- ``eager``: the same code in eager PyTorch (environment, losses, Adam);
+- ``eager``: the straightforward form: eager PyTorch for the environment and the losses, and
+  ``torch.optim.Adam(foreach=False)`` (the per-parameter loop) in place of the masked
+  ``StackedAdam``. For timing only: it steps a run's actor even on a minibatch without delta > 0;
 - ``engine``: what ``fwflock train --compile`` runs (torch.compile of the environment step, of the
   loss forward + backward and of the masked, stacked Adam step).
 
@@ -24,6 +26,7 @@ import time
 import torch
 
 from fwflock.config import NetConfig, RewardConfig, ScenarioConfig, SimConfig
+from fwflock.train.cacer import Learner
 from fwflock.train.trainer import PRESETS, Group, Settings
 
 PAPER_UPDATES = 30000 * 60
@@ -34,7 +37,26 @@ def _group(embedding: str, runs: int, engine: bool) -> Group:
     st = Settings(
         [embedding], list(range(runs)), "paper", cfg, SimConfig(), ScenarioConfig(), RewardConfig(), NetConfig()
     )
-    return Group(embedding, list(range(runs)), st)
+    g = Group(embedding, list(range(runs)), st)
+    if not engine:
+        g.learner = _naive(g.learner)
+    return g
+
+
+class _NaiveLearner(Learner):
+    """The baseline's optimizer: one ``torch.optim.Adam(foreach=False)`` per network, every step."""
+
+    def _step_optimizers(self, actor_active: torch.Tensor) -> None:
+        self.actor_opt.step()
+        self.critic_opt.step()
+
+
+def _naive(learner: Learner) -> Learner:
+    cfg = PRESETS["paper"]
+    learner.__class__ = _NaiveLearner
+    learner.actor_opt = torch.optim.Adam(learner.actor.parameters(), lr=cfg.lr_actor, foreach=False)
+    learner.critic_opt = torch.optim.Adam(learner.critic.parameters(), lr=cfg.lr_critic, foreach=False)
+    return learner
 
 
 def measure(embedding: str, runs: int, engine: bool, steps: int, repeats: int) -> tuple[list[float], float]:

@@ -434,7 +434,9 @@ def build_parser() -> argparse.ArgumentParser:
     sq.add_argument("--threads", type=int, default=1, help="torch threads")
     sq.set_defaults(func=_cmd_squad)
     rp = sub.add_parser("reproduce", help="train the four embeddings, evaluate them, write Table II and Figs. 4-6")
-    rp.add_argument("--preset", default="quick", help="paper (the full protocol), quick (~12 min here), micro (seconds)")
+    rp.add_argument(
+        "--preset", default="quick", help="paper (the full protocol), quick (~12 min here), micro (seconds)"
+    )
     rp.add_argument("--out", default="runs/reproduce", help="output folder (training runs and report/)")
     rp.add_argument("--embedding", nargs="+", default=["lstm", "sa", "cnnmp", "semp"], help="embeddings to compare")
     rp.add_argument("--seeds", type=int, nargs="+", help="seeds (default: the preset's)")

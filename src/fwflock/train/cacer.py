@@ -118,9 +118,12 @@ class Learner:
         self.critic_opt.zero_grad(set_to_none=True)
         (critic_loss.sum() + actor_loss.sum()).backward()  # runs and networks do not share weights
         n_pos = positive.sum(1)
-        # Line 23: no actor step for a run without delta > 0; both networks' steps in one call.
-        step_together([(self.actor_opt, n_pos > 0), (self.critic_opt, None)])
+        self._step_optimizers(n_pos > 0)
         return UpdateStats(critic_loss.detach(), actor_loss.detach(), n_pos / positive.shape[1])
+
+    def _step_optimizers(self, actor_active: Tensor) -> None:
+        """Line 23: no actor step for a run without delta > 0; both networks' steps in one call."""
+        step_together([(self.actor_opt, actor_active), (self.critic_opt, None)])
 
     def state_dict(self) -> dict:
         return {
