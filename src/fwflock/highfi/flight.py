@@ -23,7 +23,7 @@ from fwflock.highfi.uav import X8, LocalFrame
 from fwflock.mdp.env import FlockEnv
 from fwflock.mdp.observation import observe, unpad
 from fwflock.mdp.reward import compute_reward
-from fwflock.sim.kinematics import action_to_setpoint
+from fwflock.sim.kinematics import action_bounds, action_to_setpoint
 
 Actor = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
 """``(s_e [1, 9], s_o [1, J, 5], mask [1, J]) -> action [1, 2]``: a PyTorch or ONNX actor."""
@@ -98,6 +98,7 @@ def fly_highfi(
         for i, s in enumerate(init)
     ]
     lead_sp = leader_setpoints(cfg, sim, steps, seed)
+    high = torch.tensor(action_bounds(sim))  # the action box (a_r, a_v), Sec. II-C-2
     n = cfg.followers
     active = torch.ones(1, n, dtype=torch.bool)
     states, alts, rewards, collided = [], [], [], []
@@ -117,7 +118,7 @@ def fly_highfi(
         for i, (s_e, s_o) in unpad(obs).items():  # each follower decides alone, from its own view
             with torch.no_grad():
                 a = actor(s_e[None], s_o[None], torch.ones(1, s_o.shape[0], dtype=torch.bool))[0]
-            a = torch.maximum(torch.minimum(a, uav_high(sim)), -uav_high(sim))
+            a = torch.maximum(torch.minimum(a, high), -high)
             phi_d, v_d = action_to_setpoint(now[1 + i], a, sim).tolist()
             uavs[1 + i].set_setpoints(phi_d, v_d)
         for u in uavs:
@@ -137,11 +138,6 @@ def fly_highfi(
         collided=np.stack(collided),
     )
     return HighFiFlight(flight, np.array(alts), wall, steps * sim.dt)
-
-
-def uav_high(sim: SimConfig) -> torch.Tensor:
-    """The action box's half-widths (a_r, a_v)."""
-    return torch.tensor([sim.max_roll_action, sim.max_speed_action])
 
 
 __all__ = ["HighFiFlight", "fly_highfi", "leader_setpoints"]
