@@ -14,6 +14,7 @@ import csv
 import dataclasses
 import json
 import math
+import statistics
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -67,7 +68,6 @@ def _job(spec: dict[str, Any]) -> dict[str, Any]:
     """Train (or resume) one run, then evaluate it. Runs in a worker process; returns plain data."""
     import torch
 
-    from fwflock.eval.evaluate import evaluate_policy
     from fwflock.eval.policy import load_policy, package_run
     from fwflock.train.settings import Settings, run_name
     from fwflock.train.trainer import CHECKPOINT, Trainer
@@ -89,12 +89,9 @@ def _job(spec: dict[str, Any]) -> dict[str, Any]:
             raise RuntimeError(f"run {out} was interrupted at episode {trainer.episode}")
     emb, seed = st.embeddings[0], st.seeds[0]
     pol = load_policy(out / run_name(emb, seed))
-    evals = {}
-    for n in spec["followers"]:
-        res = evaluate_policy(
-            pol.actor, n, spec["eval_episodes"], spec["eval_steps"], spec["eval_seed"], st.sim, st.reward
-        )
-        evals[str(n)] = {k: v.tolist() for k, v in res._asdict().items()}
+    evals = _episode_metrics(
+        pol.actor, spec["followers"], spec["eval_episodes"], spec["eval_steps"], spec["eval_seed"], st.sim, st.reward
+    )
     # The run folder stays where the job ran (on a Ray cluster: a worker's disk); the report needs
     # only the learning curve and the policy, so they travel back with the result.
     run_dir = out / run_name(emb, seed)
@@ -211,21 +208,27 @@ def reproduce(
     return files
 
 
-def _rule_result(rp: ReproPreset, eval_seed: int) -> dict[str, Any]:
+def _episode_metrics(policy, followers, episodes: int, steps: int, seed: int, sim=None, reward=None) -> dict:
+    """``{str(n): {metric: [per-episode values]}}`` on the test protocol, for each n."""
     from fwflock.eval.evaluate import evaluate_policy
+
+    out = {}
+    for n in followers:
+        res = evaluate_policy(policy, n, episodes, steps, seed, sim, reward)
+        out[str(n)] = {k: v.tolist() for k, v in res._asdict().items()}
+    return out
+
+
+def _rule_result(rp: ReproPreset, eval_seed: int) -> dict[str, Any]:
     from fwflock.eval.rule import rule_controller
 
-    evals = {}
-    for n in rp.followers:
-        res = evaluate_policy(rule_controller(), n, rp.eval_episodes, rp.eval_steps, eval_seed)
-        evals[str(n)] = {k: v.tolist() for k, v in res._asdict().items()}
+    evals = _episode_metrics(rule_controller(), rp.followers, rp.eval_episodes, rp.eval_steps, eval_seed)
     return {"embedding": "rule", "seed": None, "run": None, "policy": None, "episodes": 0, "eval": evals}
 
 
 def _stats(xs: list[float]) -> tuple[float, float]:
-    m = sum(xs) / len(xs)
-    var = sum((x - m) ** 2 for x in xs) / (len(xs) - 1) if len(xs) > 1 else 0.0
-    return m, var
+    """Mean and unbiased variance (0 for a single value)."""
+    return statistics.fmean(xs), statistics.variance(xs) if len(xs) > 1 else 0.0
 
 
 def table2_rows(results: list[dict[str, Any]], followers: tuple[int, ...]) -> list[dict[str, Any]]:

@@ -22,6 +22,7 @@ from safetensors.torch import save_file
 from fwflock.config import NetConfig, RewardConfig, SimConfig
 from fwflock.nets import Actor
 from fwflock.train.checkpoint import CheckpointError
+from fwflock.train.settings import Settings, net_config_from_json
 
 POLICY_FORMAT = "fwflock-policy-1"
 
@@ -62,10 +63,6 @@ def save_policy(
     return path
 
 
-def _tuples(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-
-
 def _run_files(path: Path) -> tuple[Path, Path | None]:
     """(weights file, the run's config.json or None for a policy file)."""
     if path.is_dir():
@@ -94,17 +91,17 @@ def load_policy(path: str | Path, device: str = "cpu") -> Policy:
         raise CheckpointError(f"{weights_path} is not a readable safetensors file ({e})") from e
     try:
         if meta.get("format") == POLICY_FORMAT:
-            net = NetConfig(**_tuples(json.loads(meta["net"])))
+            net = net_config_from_json(json.loads(meta["net"]))
             sim = SimConfig(**json.loads(meta["sim"]))
             reward = RewardConfig(**json.loads(meta["reward"]))
             info = json.loads(meta.get("info", "{}"))
         elif config_path is not None and config_path.exists():
-            cfg = json.loads(config_path.read_text())
-            net = NetConfig(**_tuples({**cfg["net"], "embedding": meta.get("embedding", cfg["embeddings"][0])}))
-            sim, reward = SimConfig(**cfg["sim"]), RewardConfig(**cfg["reward"])
+            st = Settings.from_json(json.loads(config_path.read_text()))
+            net = dataclasses.replace(st.net, embedding=meta.get("embedding", st.embeddings[0]))
+            sim, reward = st.sim, st.reward
             info = {
                 "run": str(weights_path.parent),
-                "preset": cfg.get("preset"),
+                "preset": st.preset,
                 "seed": meta.get("seed"),
                 "episodes": int(meta["episode"]) if "episode" in meta else None,
             }

@@ -39,13 +39,18 @@ class Flight:
         d = np.linalg.norm(self.states[:, 1:, :2] - self.states[:, :1, :2], axis=-1)
         return np.where(self.active, d, np.nan)
 
-    def min_gap(self) -> np.ndarray:
-        """``[T+1]`` minimum distance between active followers [m]; NaN with fewer than two."""
+    def pair_distances(self) -> tuple[np.ndarray, np.ndarray]:
+        """``[T+1, N, N]`` distances between follower slots [m], and which entries are pairs of
+        active followers (each pair once: i < j)."""
         pos = self.states[:, 1:, :2]
         d = np.linalg.norm(pos[:, :, None] - pos[:, None, :], axis=-1)
-        pair = self.active[:, :, None] & self.active[:, None, :]
-        n = pair.shape[1]
-        pair &= ~np.eye(n, dtype=bool)[None]
+        n = d.shape[1]
+        pair = self.active[:, :, None] & self.active[:, None, :] & np.triu(np.ones((n, n), dtype=bool), 1)[None]
+        return d, pair
+
+    def min_gap(self) -> np.ndarray:
+        """``[T+1]`` minimum distance between active followers [m]; NaN with fewer than two."""
+        d, pair = self.pair_distances()
         d = np.where(pair, d, np.inf).min(axis=(1, 2))
         return np.where(np.isfinite(d), d, np.nan)
 

@@ -40,10 +40,7 @@ def flight_summary(flight: Flight, reward: RewardConfig | None = None) -> dict[s
     """
     reward = reward or RewardConfig()
     rho = flight.rho()[flight.active]  # active follower-steps
-    pos = flight.states[:, 1:, :2]
-    d = np.linalg.norm(pos[:, :, None] - pos[:, None, :], axis=-1)  # [T+1, N, N]
-    n = d.shape[1]
-    pair = flight.active[:, :, None] & flight.active[:, None, :] & np.triu(np.ones((n, n), dtype=bool), 1)[None]
+    d, pair = flight.pair_distances()
     gap = flight.min_gap()
     return {
         "steps": int(flight.steps),

@@ -71,6 +71,11 @@ def env_seed(seeds: list[int]) -> int:
     return out
 
 
+def net_config_from_json(d: dict[str, Any]) -> NetConfig:
+    """A :class:`NetConfig` from its JSON form (lists back to tuples)."""
+    return NetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+
 @dataclass
 class Settings:
     """Everything a run is built from (saved as config.json)."""
@@ -102,9 +107,6 @@ class Settings:
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> Settings:
-        def tup(x: dict) -> dict:
-            return {k: tuple(v) if isinstance(v, list) else v for k, v in x.items()}
-
         return cls(
             embeddings=list(d["embeddings"]),
             seeds=[int(s) for s in d["seeds"]],
@@ -113,6 +115,6 @@ class Settings:
             sim=SimConfig(**d["sim"]),
             scenario=ScenarioConfig(**d["scenario"]),
             reward=RewardConfig(**d["reward"]),
-            net=NetConfig(**tup(d["net"])),
+            net=net_config_from_json(d["net"]),
             device=d.get("device", "cpu"),
         )
