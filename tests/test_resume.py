@@ -16,8 +16,8 @@ ARGS = ["--preset", "smoke", "--set", "episodes=40", "--set", "checkpoint_every=
 ARGS += ["--seeds", "0", "1"]  # a population of two runs, so the stacked path is covered too
 
 
-def _train(out: Path) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "fwflock.cli", "train", "--out", str(out), *ARGS]
+def _train(out: Path, extra: tuple[str, ...] = ()) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "fwflock.cli", "train", "--out", str(out), *ARGS, *extra]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -66,6 +66,23 @@ def test_killed_run_resumes_bitwise(tmp_path, reference, sig):
     assert rc == (-signal.SIGKILL if sig == signal.SIGKILL else 130), p.stderr.read()
     assert main(["train", "--resume", str(out), "--no-progress"]) == 0
     _same_run(reference, out)
+
+
+@pytest.mark.slow
+def test_killed_compiled_run_resumes_bitwise(tmp_path):
+    """The same with the fused engine (--compile): each process compiles its graphs again."""
+    ref = tmp_path / "ref"
+    p = _train(ref, ("--compile",))
+    assert p.wait(timeout=600) == 0, p.stderr.read()
+    out = tmp_path / "run"
+    p = _train(out, ("--compile",))
+    _wait_for(out / "checkpoint.safetensors", timeout=600)
+    time.sleep(0.5)
+    p.send_signal(signal.SIGKILL)
+    if p.wait(timeout=120) == 0:
+        pytest.skip("the run finished before the signal arrived")
+    assert main(["train", "--resume", str(out), "--no-progress"]) == 0
+    _same_run(ref, out)
 
 
 def test_corrupt_and_mismatched_checkpoints_give_one_line(tmp_path, reference, capsys):

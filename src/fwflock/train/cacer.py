@@ -21,7 +21,7 @@ from torch import Tensor, nn
 
 from fwflock.nets.population import Population
 from fwflock.train.optim import StackedAdam, step_together
-from fwflock.train.replay import Batch
+from fwflock.train.replay import Batch, ReplayBuffer, gather
 
 
 class Single(nn.Module):
@@ -51,6 +51,8 @@ class UpdateStats(NamedTuple):
     critic_loss: Tensor
     actor_loss: Tensor
     positive_fraction: Tensor
+    finite: Tensor
+    """0-dim bool: every run's losses are finite."""
 
 
 def td_errors(critic: nn.Module, batch: Batch, gamma: float) -> Tensor:
@@ -109,6 +111,15 @@ class Learner:
         with torch.no_grad():
             return self.actor(s_e, s_o, mask)
 
+    def explore(self, s_e: Tensor, s_o: Tensor, mask: Tensor, noise: Tensor, sigma: Tensor, high: Tensor) -> Tensor:
+        """Executed actions ``clip(Act(s) + sigma * high * noise, -high, high)`` (Algorithm 1, line 11)."""
+        a = self.act(s_e, s_o, mask)
+        return torch.maximum(torch.minimum(a + sigma * high * noise, high), -high)
+
+    def update_from(self, replay: ReplayBuffer, idx: Tensor) -> UpdateStats:
+        """One update of every run on its minibatch at slots ``idx [P, B]`` of ``replay``."""
+        return self.update(gather(replay._store, idx, replay._sizes, replay.others))
+
     def update(self, batch: Batch) -> UpdateStats:
         """One PS-CACER update of every run on its own minibatch."""
         if self.reward_scale != 1.0:
@@ -119,11 +130,18 @@ class Learner:
         (critic_loss.sum() + actor_loss.sum()).backward()  # runs and networks do not share weights
         n_pos = positive.sum(1)
         self._step_optimizers(n_pos > 0)
-        return UpdateStats(critic_loss.detach(), actor_loss.detach(), n_pos / positive.shape[1])
+        cl, al = critic_loss.detach(), actor_loss.detach()
+        return UpdateStats(cl, al, n_pos / positive.shape[1], torch.isfinite(cl).all() & torch.isfinite(al).all())
 
     def _step_optimizers(self, actor_active: Tensor) -> None:
         """Line 23: no actor step for a run without delta > 0; both networks' steps in one call."""
         step_together([(self.actor_opt, actor_active), (self.critic_opt, None)])
+
+    def load_state_dict(self, sd: dict) -> None:
+        self.actor.load_state_dict(sd["actor"])
+        self.critic.load_state_dict(sd["critic"])
+        self.actor_opt.load_state_dict(_opt_state(sd["actor_opt"]))
+        self.critic_opt.load_state_dict(_opt_state(sd["critic_opt"]))
 
     def state_dict(self) -> dict:
         return {
@@ -132,3 +150,8 @@ class Learner:
             "actor_opt": self.actor_opt.state_dict(),
             "critic_opt": self.critic_opt.state_dict(),
         }
+
+
+def _opt_state(d: dict) -> dict:
+    """Optimizer state as torch expects it after a round trip through the checkpoint format."""
+    return {"state": d.get("state", {}), "param_groups": d["param_groups"]}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -11,6 +12,7 @@ import torch
 from fwflock.mdp.env import FlockEnv
 from fwflock.nets import Actor, Critic
 from fwflock.train.cacer import Learner
+from fwflock.train.fused import FusedLearner
 from fwflock.train.replay import ReplayBuffer
 from fwflock.train.settings import Settings, TrainingError, env_seed, run_name
 
@@ -34,15 +36,16 @@ class Group:
                 actors.append(Actor(net_cfg, st.sim, st.reward).to(dev))
                 critics.append(Critic(net_cfg, st.sim, st.reward).to(dev))
         self.templates = (actors[0], critics[0])
-        self.learner = Learner(
+        self.learner = (FusedLearner if cfg.compile else Learner)(
             actors, critics, cfg.lr_actor, cfg.lr_critic, cfg.gamma, reward_scale=cfg.reward_scale, compile=cfg.compile
         )
-        self.replay = ReplayBuffer(self.size, cfg.buffer_size, self.env.n_slots - 1, device=dev)
+        self.replay = ReplayBuffer(self.size, cfg.buffer_size, self.env.n_slots - 1, device=dev, compile=cfg.compile)
         self.gens = [torch.Generator(device=dev).manual_seed(s + 7_777_777) for s in seeds]
         self.high = self.env.flock.action_high
         self.learning_starts = cfg.learning_starts
         self.obs = None
         self.device = dev
+        self._sigma, self._sigma_t = math.nan, torch.tensor(math.nan)
         w = cfg.window
         self.win_reward = torch.zeros(self.size, w, dtype=torch.float64, device=dev)  # per-episode sums, ring
         self.win_steps = torch.zeros(self.size, w, dtype=torch.float64, device=dev)
@@ -73,10 +76,11 @@ class Group:
         ``where`` describes the step for an error message; it is only called if one is raised.
         """
         obs = self.obs
-        a = self.learner.act(obs.s_e, obs.s_o, obs.s_o_mask)  # [P, N, 2]
-        n = a.shape[1]
-        noise = torch.stack([torch.randn(n, 2, generator=g, device=a.device) for g in self.gens])
-        a = torch.maximum(torch.minimum(a + sigma * self.high * noise, self.high), -self.high)  # executed actions
+        n = obs.s_e.shape[1]
+        noise = torch.stack([torch.randn(n, 2, generator=g, device=self.device) for g in self.gens])
+        if sigma != self._sigma:
+            self._sigma, self._sigma_t = sigma, torch.tensor(sigma, device=self.device)
+        a = self.learner.explore(obs.s_e, obs.s_o, obs.s_o_mask, noise, self._sigma_t, self.high)  # [P, N, 2]
         res = self.env.step(a)
         nxt = res.next_obs
         self.replay.add(
@@ -89,9 +93,9 @@ class Group:
         self.obs = res.obs
         if not update or int(self.replay.size.min()) < self.learning_starts:
             return False
-        stats = self.learner.update(self.replay.sample(batch_size, self.gens))
+        stats = self.learner.update_from(self.replay, self.replay.sample_indices(batch_size, self.gens))
         cl, al = stats.critic_loss.to(torch.float64), stats.actor_loss.to(torch.float64)
-        if not bool(torch.isfinite(cl).all() & torch.isfinite(al).all()):
+        if not bool(stats.finite):
             bad = int((~(torch.isfinite(cl) & torch.isfinite(al))).nonzero()[0])
             raise TrainingError(f"non-finite loss in run {run_name(self.embedding, self.seeds[bad])} at {where()}")
         self.log_closs += cl
@@ -121,11 +125,7 @@ class Group:
         }
 
     def load_state_dict(self, st: dict[str, Any]) -> None:
-        lr = st["learner"]
-        self.learner.actor.load_state_dict(lr["actor"])
-        self.learner.critic.load_state_dict(lr["critic"])
-        self.learner.actor_opt.load_state_dict(_opt_state(lr["actor_opt"]))
-        self.learner.critic_opt.load_state_dict(_opt_state(lr["critic_opt"]))
+        self.learner.load_state_dict(st["learner"])
         self.replay.load_state_dict(st["replay"])
         self.env.flock.generator.set_state(st["env_generator"])
         for i, g in enumerate(self.gens):
@@ -141,8 +141,3 @@ class Group:
 
 def _plain(sd: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return {k: v.detach().cpu().contiguous().clone() for k, v in sd.items()}
-
-
-def _opt_state(d: dict) -> dict:
-    """Optimizer state as torch expects it after a round trip through the checkpoint format."""
-    return {"state": d.get("state", {}), "param_groups": d["param_groups"]}
