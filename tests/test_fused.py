@@ -8,7 +8,6 @@ import torch
 from fwflock.train import Learner
 from fwflock.train.fused import FlatParams, FusedLearner
 from fwflock.train.replay import ReplayBuffer
-
 from test_train import _batch, _nets
 
 LR_A, LR_C, GAMMA = 1e-3, 1e-3, 0.95
@@ -53,7 +52,7 @@ def test_fused_update_matches_reference(emb, runs):
 
 
 def test_fused_skips_the_actor_step_per_run_exactly():
-    ref, fus = _pair([("semp", 0), ("semp", 1)])
+    _, fus = _pair([("semp", 0), ("semp", 1)])
     batch = _batch(p=2, b=16)
     rew = batch.reward.clone()
     rew[0], rew[1] = 1e6, -1e6  # run 0: every delta > 0; run 1: none
