@@ -8,17 +8,25 @@ For each embedding and population size P it measures, in this run and side by si
 - ``eager``: the straightforward form: eager PyTorch for the environment and the losses, and
   ``torch.optim.Adam(foreach=False)`` (the per-parameter loop) in place of the masked
   ``StackedAdam``. For timing only: it steps a run's actor even on a minibatch without delta > 0;
-- ``engine``: what ``fwflock train --compile`` runs (torch.compile of the environment step, of the
-  loss forward + backward and of the masked, stacked Adam step).
+- ``engine``: what ``fwflock train --compile`` runs: the fused engine
+  (:class:`~fwflock.train.fused.FusedLearner`: minibatch gather, forward, backward, positive-TD
+  mask and both Adam steps in one compiled graph over flat parameters), the compiled act step and
+  the compiled environment step.
 
 A step is one decision step of every run plus one update of every run, so updates/s per run is
-also steps/s. The projection multiplies the time per run-update by the paper's 1.8 M updates.
+also steps/s. The projection multiplies the time per run-update by the paper's 1.8 M updates; the
+last lines project 4 embeddings x 3 seeds from the fastest engine row of each embedding, on one
+core and split over the machine's cores (independent processes, as ``fwflock reproduce --workers``
+runs them; that assumes the processes do not slow each other down, which ``--concurrent`` checks).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
+import multiprocessing
+import os
 import statistics
 import sys
 import time
@@ -83,6 +91,11 @@ def measure(embedding: str, runs: int, engine: bool, steps: int, repeats: int) -
     return out, warm
 
 
+def _measure_in_process(emb: str, runs: int, engine: bool, steps: int, repeats: int, threads: int) -> list[float]:
+    torch.set_num_threads(threads)
+    return measure(emb, runs, engine, steps, repeats)[0]
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--embeddings", nargs="+", default=["semp", "cnnmp", "lstm", "sa"])
@@ -90,9 +103,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=60, help="timed steps per repeat (one episode = 60)")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument(
+        "--concurrent",
+        type=int,
+        default=0,
+        metavar="K",
+        help="also time the first embedding's engine at P = 1 in K processes at once against one alone",
+    )
     args = p.parse_args(argv)
-    if min(args.populations) < 1 or args.steps < 1 or args.repeats < 1 or args.threads < 1:
-        print("train_speed: --populations, --steps, --repeats and --threads must be >= 1", file=sys.stderr)
+    if min(args.populations) < 1 or args.steps < 1 or args.repeats < 1 or args.threads < 1 or args.concurrent < 0:
+        print(
+            "train_speed: --populations, --steps, --repeats, --threads must be >= 1, --concurrent >= 0", file=sys.stderr
+        )
         return 2
     torch.set_num_threads(args.threads)
     print(
@@ -103,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     cols += ["paper run (1.8 M)", "warm-up s"]
     print("| " + " | ".join(cols) + " |")
     print("|---|---|---|---|---|---|---|---|---|")
+    best: dict[str, float] = {}
     for emb in args.embeddings:
         for runs in args.populations:
             base = None
@@ -110,6 +133,8 @@ def main(argv: list[str] | None = None) -> int:
                 ts, warm = measure(emb, runs, engine, args.steps, args.repeats)
                 med = statistics.median(ts)
                 per_run = med / runs
+                if engine:
+                    best[emb] = min(best.get(emb, math.inf), per_run)
                 base = per_run if base is None else base
                 hours = PAPER_UPDATES * per_run / 3600
                 print(
@@ -118,6 +143,21 @@ def main(argv: list[str] | None = None) -> int:
                     f"| {base / per_run:.2f}x | {hours:.2f} h | {warm:.0f} |",
                     flush=True,
                 )
+    if args.concurrent > 1:
+        emb = args.embeddings[0]
+        alone = statistics.median(measure(emb, 1, True, args.steps, args.repeats)[0])
+        with multiprocessing.get_context("spawn").Pool(args.concurrent) as pool:
+            jobs = [(emb, 1, True, args.steps, args.repeats, args.threads)] * args.concurrent
+            each = [statistics.median(ts) for ts in pool.starmap(_measure_in_process, jobs)]
+        shown = ", ".join(f"{t * 1e3:.2f}" for t in each)
+        print(f"\n# {emb} engine, P = 1: alone {alone * 1e3:.2f} ms/step; {args.concurrent} processes at once: {shown}")
+        print(f"# slowdown from sharing the machine: {statistics.mean(each) / alone:.2f}x")
+    if best:
+        one_core = sum(3 * PAPER_UPDATES * t for t in best.values()) / 3600
+        cores = os.cpu_count() or 1
+        names = ", ".join(f"{e} {t * 1e3:.2f} ms" for e, t in best.items())
+        print(f"\n# {len(best)} embeddings x 3 seeds, fastest engine row each ({names}):")
+        print(f"# {one_core:.1f} h on one core; {one_core / cores:.1f} h over {cores} cores as independent processes")
     return 0
 
 

@@ -51,11 +51,14 @@ class ReproPreset:
     eval_steps: int = 180
     followers: tuple[int, ...] = (4, 6, 8, 10)
     squad_steps: int = 200
+    compile: bool = False
+    """Train on the fused, compiled engine (``fwflock train --compile``): worth its one-off compile
+    time of about a minute per job only for long runs."""
 
 
 REPRO_PRESETS: dict[str, ReproPreset] = {
     # The paper's protocol: Algorithm 1 as published, 3 seeds, 200 test episodes of 180 steps.
-    "paper": ReproPreset(train="paper", seeds=(0, 1, 2)),
+    "paper": ReproPreset(train="paper", seeds=(0, 1, 2), compile=True),
     # Under 20 min on a 2-core machine: the `quick` training preset (150 episodes, reward scale 0.01),
     # 2 seeds, 50 test episodes per n. It shows early learning, not the paper's converged policies.
     "quick": ReproPreset(train="quick", seeds=(0, 1), eval_episodes=50),
@@ -170,7 +173,7 @@ def reproduce(
     train = PRESETS[rp.train]
     if rp.episodes is not None:
         train = dataclasses.replace(train, episodes=rp.episodes)
-    train = dataclasses.replace(train, threads=1, compile=False)
+    train = dataclasses.replace(train, threads=1, compile=rp.compile)
     out = Path(out)
     specs = []
     for e in embeddings:

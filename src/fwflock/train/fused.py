@@ -69,15 +69,17 @@ def _adam(
     """In place, for the rows ``on [P]``: one Adam step on flat ``[P, n]`` tensors, counts ``t [P]``."""
     t.add_(on.to(t.dtype))
     step_size = (lr / (1 - b1**t)).unsqueeze(1)  # [P, 1]; t >= 1 wherever ``on``
-    bc2_sqrt = (1 - b2**t).sqrt().unsqueeze(1)
+    inv_bc2_sqrt = (1 - b2**t).rsqrt().unsqueeze(1)
     keep = on.unsqueeze(1)
     m_new = m * b1 + g * (1 - b1)
     v_new = v * b2 + g * g * (1 - b2)
-    stepped = p - step_size * m_new / (v_new.sqrt() / bc2_sqrt + eps)  # torch.optim.Adam's order
+    # torch.optim.Adam's step, p - lr/bc1 * m / (sqrt(v)/sqrt(bc2) + eps), with the per-run division
+    # by sqrt(bc2) as a multiplication: one division per element instead of two (same up to rounding).
+    stepped = p - step_size * m_new / (v_new.sqrt() * inv_bc2_sqrt + eps)
     p.copy_(torch.where(keep, stepped, p))
     m.copy_(torch.where(keep, m_new, m))
     v.copy_(torch.where(keep, v_new, v))
-    return step_size, bc2_sqrt  # returned so that the compiled graph computes them once, not per element
+    return step_size, inv_bc2_sqrt  # returned so that the compiled graph computes them once, not per element
 
 
 def _update(
