@@ -96,6 +96,44 @@ def _measure_in_process(emb: str, runs: int, engine: bool, steps: int, repeats: 
     return measure(emb, runs, engine, steps, repeats)[0]
 
 
+def gemm_peak(repeats: int = 2000) -> float:
+    """fp32 GFLOP/s of a (64x128)(128x256) matmul, the size of SEMP's first trunk layer."""
+    a, w = torch.randn(64, 128), torch.randn(128, 256)
+    for _ in range(50):
+        a @ w
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        a @ w
+    return 2 * 64 * 128 * 256 * repeats / (time.perf_counter() - t0) / 1e9
+
+
+def update_flops(embedding: str) -> float:
+    """FLOPs of one update of batch 64 as the engine computes it (counted by torch's FlopCounterMode)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from fwflock.nets import Actor, Critic
+    from fwflock.train.fused import FusedLearner
+    from fwflock.train.replay import Batch
+
+    net = NetConfig(embedding=embedding)
+    learner = FusedLearner([Actor(net)], [Critic(net)], 1e-3, 1e-4, 0.95, compile=False)
+    g = torch.Generator().manual_seed(0)
+    j = ScenarioConfig().max_followers - 1
+    batch = Batch(
+        s_e=torch.randn(1, 64, 9, generator=g),
+        s_o=torch.randn(1, 64, j, 5, generator=g),
+        mask=torch.rand(1, 64, j, generator=g) < 0.7,
+        action=torch.zeros(1, 64, 2),
+        reward=torch.randn(1, 64, generator=g),
+        s2_e=torch.randn(1, 64, 9, generator=g),
+        s2_o=torch.randn(1, 64, j, 5, generator=g),
+        mask2=torch.rand(1, 64, j, generator=g) < 0.7,
+    )
+    with FlopCounterMode(display=False) as counter:
+        learner.update(batch)
+    return float(counter.get_total_flops())
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--embeddings", nargs="+", default=["semp", "cnnmp", "lstm", "sa"])
@@ -120,7 +158,17 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"# PS-CACER step = act + env step + store + update (batch 64), n = 3..10 followers, {args.threads} thread(s)"
     )
-    print(f"# torch {torch.__version__}; ms per step, median [min-max] of {args.repeats} x {args.steps} steps\n")
+    print(f"# torch {torch.__version__}; ms per step, median [min-max] of {args.repeats} x {args.steps} steps")
+    peak = gemm_peak()
+    print(f"# fp32 GEMM here: {peak:.0f} GFLOP/s ((64x128)(128x256), {args.threads} thread(s))")
+    for emb in args.embeddings:
+        f = update_flops(emb)
+        floor = f / (peak * 1e9)
+        print(
+            f"# {emb}: {f / 1e6:.0f} MFLOP per update; at that rate the arithmetic alone takes {floor * 1e3:.2f} ms,"
+            f" {PAPER_UPDATES * floor / 3600:.2f} h per paper run"
+        )
+    print()
     cols = ["embedding", "P", "engine", "ms/step", "ms per run-update", "updates/s per run", "vs eager"]
     cols += ["paper run (1.8 M)", "warm-up s"]
     print("| " + " | ".join(cols) + " |")

@@ -415,9 +415,17 @@ class TrainConfig:
     checkpoint_every: int = 500
     """Episodes between checkpoints (also written on Ctrl-C / SIGTERM and at the end)."""
     compile: bool = False
-    """torch.compile the environment step and the update (faster; one-off compile time)."""
+    """Train on the fused engine (``fwflock.train.fused.FusedLearner``: the whole update as one
+    compiled graph) with the environment step and acting compiled too: about 3x faster per step
+    than eager, for a one-off compile of 30-90 s."""
     threads: int = 1
     """torch CPU threads per process."""
+    flush_denormal: bool = True
+    """Flush subnormal floats to zero on the CPU (``torch.set_flush_denormal``). Ours, for speed: over a
+    long run, Adam's moments of weights whose gradient stays at zero (dead ReLU units) decay into the
+    subnormal range below 1.2e-38, where x86 arithmetic is many times slower; a paper run's critic
+    had most of its moments there after 5,000 episodes. Values that small cannot change an Adam step
+    (sqrt(v) is far below eps = 1e-8), so the update is the same."""
 
     def __post_init__(self) -> None:
         c = "TrainConfig"

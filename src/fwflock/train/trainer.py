@@ -49,6 +49,7 @@ class Trainer:
         if not settings.seeds or len(set(settings.seeds)) != len(settings.seeds):
             raise ConfigError(f"--seeds must be distinct integers (got {settings.seeds})")
         torch.set_num_threads(settings.train.threads)
+        torch.set_flush_denormal(settings.train.flush_denormal)
         self.groups = [Group(e, list(settings.seeds), settings) for e in settings.embeddings]
         self.episode = 0
         self.global_step = 0
