@@ -21,10 +21,26 @@ def _pair(embs_seeds, compile=False, reward_scale=1.0):
     return ref, fus
 
 
-def _close(ref, fus, atol=2e-5):
+def _close(ref, fus, atol=1e-4):
+    """Parameters equal up to rounding, as Adam amplifies it.
+
+    Adam divides each gradient by its own running magnitude, so an element whose gradient is small
+    next to the rounding differences between the two engines' (mathematically equal) passes can
+    move by a fraction of a step, lr = 1e-3, differently. Hence a per-element tolerance of 0.1 lr,
+    and a mean over all elements that must be far below it (a wrong mask, learning rate or target
+    would move almost every element by about lr).
+    """
     for net in ("actor", "critic"):
+        diffs = []
         for (k, a), b in zip(getattr(ref, net).named_parameters(), getattr(fus, net).parameters()):
+            if a.grad is not None and float(a.grad.abs().max()) < 1e-6:
+                # A parameter whose gradient is zero up to rounding (SA's last attention bias: a softmax
+                # does not change when every score shifts by the same amount). Adam takes full steps of
+                # either sign on that noise, so there is nothing to compare.
+                continue
             torch.testing.assert_close(a, b, rtol=1e-4, atol=atol, msg=f"{net} {k}")
+            diffs.append((a - b).detach().abs().flatten())
+        assert float(torch.cat(diffs).mean()) < 1e-6, net
 
 
 def _moved(before, module):
@@ -84,7 +100,7 @@ def test_checkpoints_move_between_reference_and_fused():
     for k in range(2):
         ref.update(_batch(p=2, b=32, seed=k))
     fus.load_state_dict(ref.state_dict())  # the reference's checkpoint resumes on the fused engine
-    _close(ref, fus, atol=0.0)
+    _close(ref, fus, atol=0.0)  # loaded, not computed: exact
     assert fus.t_c.tolist() == [2.0, 2.0]
     for k in range(2, 4):
         batch = _batch(p=2, b=32, seed=k)
