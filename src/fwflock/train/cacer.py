@@ -77,6 +77,11 @@ def losses(actor: nn.Module, critic: nn.Module, batch: Batch, gamma: float) -> t
     return critic_loss, actor_loss, positive
 
 
+def explore_clip(action: Tensor, noise: Tensor, sigma: Tensor, high: Tensor) -> Tensor:
+    """Executed actions ``clip(a + sigma * high * noise, -high, high)`` (Algorithm 1, line 11)."""
+    return torch.maximum(torch.minimum(action + sigma * high * noise, high), -high)
+
+
 class Learner:
     """Actor, critic and their Adam optimizers for P runs of one architecture.
 
@@ -85,7 +90,8 @@ class Learner:
         lr_actor, lr_critic: Adam learning rates.
         gamma: discount.
         reward_scale: rewards are multiplied by this before the TD error (1 = the paper).
-        compile: ``torch.compile`` the loss computation (forward and backward) and the Adam step.
+
+    This is the eager reference; :class:`~fwflock.train.fused.FusedLearner` is the compiled engine.
     """
 
     def __init__(
@@ -96,15 +102,17 @@ class Learner:
         lr_critic: float,
         gamma: float,
         reward_scale: float = 1.0,
-        compile: bool = False,
     ) -> None:
         self.size = len(actors)
         self.actor, self.critic = stack(actors), stack(critics)
         self.gamma = gamma
         self.reward_scale = reward_scale
-        self.actor_opt = StackedAdam(self.actor.parameters(), self.size, lr_actor, compile=compile)
-        self.critic_opt = StackedAdam(self.critic.parameters(), self.size, lr_critic, compile=compile)
-        self._losses = torch.compile(losses, dynamic=False) if compile else losses
+        self._losses = losses  # an attribute, so that a test can poison the losses
+        self._init_optimizers(lr_actor, lr_critic)
+
+    def _init_optimizers(self, lr_actor: float, lr_critic: float) -> None:
+        self.actor_opt = StackedAdam(self.actor.parameters(), self.size, lr_actor)
+        self.critic_opt = StackedAdam(self.critic.parameters(), self.size, lr_critic)
 
     def act(self, s_e: Tensor, s_o: Tensor, mask: Tensor) -> Tensor:
         """Deterministic actions ``[P, K, 2]`` for observations ``[P, K, ...]``."""
@@ -113,8 +121,7 @@ class Learner:
 
     def explore(self, s_e: Tensor, s_o: Tensor, mask: Tensor, noise: Tensor, sigma: Tensor, high: Tensor) -> Tensor:
         """Executed actions ``clip(Act(s) + sigma * high * noise, -high, high)`` (Algorithm 1, line 11)."""
-        a = self.act(s_e, s_o, mask)
-        return torch.maximum(torch.minimum(a + sigma * high * noise, high), -high)
+        return explore_clip(self.act(s_e, s_o, mask), noise, sigma, high)
 
     def update_from(self, replay: ReplayBuffer, idx: Tensor) -> UpdateStats:
         """One update of every run on its minibatch at slots ``idx [P, B]`` of ``replay``."""

@@ -27,7 +27,7 @@ import torch
 from torch import Tensor, nn
 from torch.func import functional_call, grad
 
-from fwflock.train.cacer import Learner, UpdateStats
+from fwflock.train.cacer import Learner, UpdateStats, explore_clip
 from fwflock.train.replay import Batch, ReplayBuffer, gather
 
 
@@ -159,24 +159,15 @@ class FusedLearner(Learner):
         reward_scale: float = 1.0,
         compile: bool = True,
     ) -> None:
-        super().__init__(actors, critics, lr_actor, lr_critic, gamma, reward_scale, compile=False)
-        p = self.size
-        self.flat_a = FlatParams(self.actor, p)
-        self.flat_c = FlatParams(self.critic, p)
-        self.lr_actor, self.lr_critic = lr_actor, lr_critic
-        self.betas, self.eps = (0.9, 0.999), 1e-8
-        fa, fc = self.flat_a.flat, self.flat_c.flat
-        self.m_a, self.v_a = torch.zeros_like(fa), torch.zeros_like(fa)
-        self.m_c, self.v_c = torch.zeros_like(fc), torch.zeros_like(fc)
-        self.t_a = torch.zeros(p, dtype=torch.float32, device=fa.device)
-        self.t_c = torch.zeros(p, dtype=torch.float32, device=fa.device)
+        super().__init__(actors, critics, lr_actor, lr_critic, gamma, reward_scale)
+        buffers_a, buffers_c = dict(self.actor.named_buffers()), dict(self.critic.named_buffers())
         fn = _update(
             self.actor,
             self.critic,
             self.flat_a,
             self.flat_c,
-            dict(self.actor.named_buffers()),
-            dict(self.critic.named_buffers()),
+            buffers_a,
+            buffers_c,
             gamma,
             reward_scale,
             lr_actor,
@@ -185,7 +176,7 @@ class FusedLearner(Learner):
             self.eps,
         )
         self._fused = _compile(fn) if compile else fn
-        actor, fa_views, buffers_a = self.actor, self.flat_a, dict(self.actor.named_buffers())
+        actor, fa_views = self.actor, self.flat_a
 
         def act(theta_a: Tensor, s_e: Tensor, s_o: Tensor, mask: Tensor) -> Tensor:
             return functional_call(actor, {**fa_views.as_dict(theta_a), **buffers_a}, (s_e, s_o, mask))
@@ -193,8 +184,7 @@ class FusedLearner(Learner):
         def explore(
             theta_a: Tensor, s_e: Tensor, s_o: Tensor, mask: Tensor, noise: Tensor, sigma: Tensor, high: Tensor
         ):
-            a = act(theta_a, s_e, s_o, mask)
-            return torch.maximum(torch.minimum(a + sigma * high * noise, high), -high)
+            return explore_clip(act(theta_a, s_e, s_o, mask), noise, sigma, high)
 
         self._compile = compile
         self._update_fn = fn
@@ -231,6 +221,19 @@ class FusedLearner(Learner):
         with torch.no_grad():
             c_loss, a_loss, pos, finite, *_ = self._fused(*self._state(), batch)
         return UpdateStats(c_loss, a_loss, pos, finite)
+
+    def _init_optimizers(self, lr_actor: float, lr_critic: float) -> None:
+        """Flat parameters, Adam moments and step counts in place of the reference's StackedAdams."""
+        p = self.size
+        self.flat_a = FlatParams(self.actor, p)
+        self.flat_c = FlatParams(self.critic, p)
+        self.lr_actor, self.lr_critic = lr_actor, lr_critic
+        self.betas, self.eps = (0.9, 0.999), 1e-8
+        fa, fc = self.flat_a.flat, self.flat_c.flat
+        self.m_a, self.v_a = torch.zeros_like(fa), torch.zeros_like(fa)
+        self.m_c, self.v_c = torch.zeros_like(fc), torch.zeros_like(fc)
+        self.t_a = torch.zeros(p, dtype=torch.float32, device=fa.device)
+        self.t_c = torch.zeros(p, dtype=torch.float32, device=fa.device)
 
     # --- checkpoints, in StackedAdam's format ---------------------------------------------------
     def _opt_state(self, flat: FlatParams, m: Tensor, v: Tensor, t: Tensor, lr: float) -> dict:

@@ -37,7 +37,7 @@ class Group:
                 critics.append(Critic(net_cfg, st.sim, st.reward).to(dev))
         self.templates = (actors[0], critics[0])
         self.learner = (FusedLearner if cfg.compile else Learner)(
-            actors, critics, cfg.lr_actor, cfg.lr_critic, cfg.gamma, reward_scale=cfg.reward_scale, compile=cfg.compile
+            actors, critics, cfg.lr_actor, cfg.lr_critic, cfg.gamma, reward_scale=cfg.reward_scale
         )
         self.replay = ReplayBuffer(self.size, cfg.buffer_size, self.env.n_slots - 1, device=dev, compile=cfg.compile)
         self.gens = [torch.Generator(device=dev).manual_seed(s + 7_777_777) for s in seeds]
