@@ -10,8 +10,13 @@ For each embedding and population size P it measures, in this run and side by si
   ``StackedAdam``. For timing only: it steps a run's actor even on a minibatch without delta > 0;
 - ``engine``: what ``fwflock train --compile`` runs: the fused engine
   (:class:`~fwflock.train.fused.FusedLearner`: minibatch gather, forward, backward, positive-TD
-  mask and both Adam steps in one compiled graph over flat parameters), the compiled act step and
-  the compiled environment step.
+  mask, both Adam steps and the next step's actions in one compiled graph over flat parameters),
+  the compiled environment step and replay write, all compiled with ``fwflock.compiling``'s guard
+  filter.
+
+``--ablation`` adds two engine rows: ``engine, all guards`` (every Dynamo guard kept) and
+``engine, act apart`` (the next step's actions computed in a call of their own, as before
+the update folded them in). The variants are timed in turn within each repeat.
 
 A step is one decision step of every run plus one update of every run, so updates/s per run is
 also steps/s. The projection multiplies the time per run-update by the paper's 1.8 M updates; the
@@ -33,6 +38,7 @@ import time
 
 import torch
 
+from fwflock import compiling
 from fwflock.config import NetConfig, RewardConfig, ScenarioConfig, SimConfig
 from fwflock.train.cacer import Learner
 from fwflock.train.trainer import PRESETS, Group, Settings
@@ -40,12 +46,26 @@ from fwflock.train.trainer import PRESETS, Group, Settings
 PAPER_UPDATES = 30000 * 60
 
 
-def _group(embedding: str, runs: int, engine: bool) -> Group:
+VARIANTS = {
+    "eager": "eager PyTorch, per-parameter Adam",
+    "engine": "what `fwflock train --compile` runs",
+    "engine, all guards": "the engine with every Dynamo guard (no fwflock.compiling filter)",
+    "engine, act apart": "the engine with the next step's actions in a call of their own",
+}
+
+
+def _group(embedding: str, runs: int, variant: str) -> Group:
+    engine = variant != "eager"
     cfg = dataclasses.replace(PRESETS["paper"], compile=engine)
     st = Settings(
         [embedding], list(range(runs)), "paper", cfg, SimConfig(), ScenarioConfig(), RewardConfig(), NetConfig()
     )
-    g = Group(embedding, list(range(runs)), st)
+    compiling.FILTER_GUARDS = variant != "engine, all guards"
+    try:
+        g = Group(embedding, list(range(runs)), st)
+    finally:
+        compiling.FILTER_GUARDS = True
+    g.fold_explore = variant not in ("eager", "engine, act apart")
     if not engine:
         g.learner = _naive(g.learner)
     return g
@@ -67,28 +87,44 @@ def _naive(learner: Learner) -> Learner:
     return learner
 
 
-def measure(embedding: str, runs: int, engine: bool, steps: int, repeats: int) -> tuple[list[float], float]:
-    """Seconds per step for each repeat, and the warm-up time (compilation included)."""
-    g = _group(embedding, runs, engine)
-    t0 = time.perf_counter()
-    g.begin_episode()
-    k = 0
-    while int(g.replay.size.min()) < 64 + 8:  # fill past learning_starts, then warm up the update
-        g.step(0.1, True, 64)
-        k += 1
+def _steps(g: Group, steps: int) -> None:
+    """``steps`` decision steps in episodes of 60, as the trainer runs them."""
+    for k in range(steps):
         if k % 60 == 0:
             g.begin_episode()
-    for _ in range(5):
-        g.step(0.1, True, 64)
-    warm = time.perf_counter() - t0
-    out = []
-    for _ in range(repeats):
+        g.step(0.1, True, 64, more=k % 60 != 59)
+
+
+def measure_many(
+    embedding: str, runs: int, variants: list[str], steps: int, repeats: int
+) -> dict[str, tuple[list[float], float]]:
+    """Per variant: seconds per step of each repeat, and the warm-up time (compilation included).
+
+    The variants' groups are built and warmed up first, then timed in turn within each repeat, so
+    that a change in the machine's load affects them alike.
+    """
+    groups, warm = {}, {}
+    for v in variants:
+        t0 = time.perf_counter()
+        g = groups[v] = _group(embedding, runs, v)
         g.begin_episode()
-        t = time.perf_counter()
-        for _ in range(steps):
-            g.step(0.1, True, 64)
-        out.append((time.perf_counter() - t) / steps)
-    return out, warm
+        while int(g.replay.size.min()) < 64 + 8:  # fill past learning_starts
+            _steps(g, 60)
+        _steps(g, 65)  # warm up the update (compiles it) and every path of a step
+        warm[v] = time.perf_counter() - t0
+    out: dict[str, list[float]] = {v: [] for v in variants}
+    for _ in range(repeats):
+        for v, g in groups.items():
+            t = time.perf_counter()
+            _steps(g, steps)
+            out[v].append((time.perf_counter() - t) / steps)
+    return {v: (out[v], warm[v]) for v in variants}
+
+
+def measure(embedding: str, runs: int, engine: bool, steps: int, repeats: int) -> tuple[list[float], float]:
+    """Seconds per step for each repeat, and the warm-up time (compilation included)."""
+    v = "engine" if engine else "eager"
+    return measure_many(embedding, runs, [v], steps, repeats)[v]
 
 
 def _measure_in_process(emb: str, runs: int, engine: bool, steps: int, repeats: int, threads: int) -> list[float]:
@@ -142,6 +178,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument(
+        "--ablation",
+        action="store_true",
+        help="also time the engine with all Dynamo guards, and with the next actions in a call of their own",
+    )
+    p.add_argument(
         "--concurrent",
         type=int,
         default=0,
@@ -174,19 +215,19 @@ def main(argv: list[str] | None = None) -> int:
     print("| " + " | ".join(cols) + " |")
     print("|---|---|---|---|---|---|---|---|---|")
     best: dict[str, float] = {}
+    variants = ["eager", "engine"] + (["engine, all guards", "engine, act apart"] if args.ablation else [])
     for emb in args.embeddings:
         for runs in args.populations:
-            base = None
-            for engine in (False, True):
-                ts, warm = measure(emb, runs, engine, args.steps, args.repeats)
+            res = measure_many(emb, runs, variants, args.steps, args.repeats)
+            base = statistics.median(res["eager"][0]) / runs
+            for v, (ts, warm) in res.items():
                 med = statistics.median(ts)
                 per_run = med / runs
-                if engine:
+                if v == "engine":
                     best[emb] = min(best.get(emb, math.inf), per_run)
-                base = per_run if base is None else base
                 hours = PAPER_UPDATES * per_run / 3600
                 print(
-                    f"| {emb} | {runs} | {'engine' if engine else 'eager'} | {med * 1e3:.2f} "
+                    f"| {emb} | {runs} | {v} | {med * 1e3:.2f} "
                     f"[{min(ts) * 1e3:.2f}-{max(ts) * 1e3:.2f}] | {per_run * 1e3:.2f} | {1 / per_run:.0f} "
                     f"| {base / per_run:.2f}x | {hours:.2f} h | {warm:.0f} |",
                     flush=True,

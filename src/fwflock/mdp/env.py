@@ -7,6 +7,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from fwflock.compiling import compile_static
 from fwflock.config import RewardConfig, ScenarioConfig, SimConfig
 from fwflock.mdp.observation import Observation, observe
 from fwflock.mdp.reward import Reward, compute_reward
@@ -72,8 +73,13 @@ class FlockEnv:
     ) -> None:
         self.flock = Flock(batch_size, sim, scenario, leader, device=device, seed=seed, compile=compile)
         self.reward_cfg = reward or RewardConfig()
-        self._observe = torch.compile(observe, dynamic=False) if compile else observe
-        self._reward = torch.compile(compute_reward, dynamic=False) if compile else compute_reward
+        cfg = self.reward_cfg
+
+        def reward(obs: Observation) -> Reward:
+            return compute_reward(obs, cfg)
+
+        self._observe = compile_static(observe) if compile else observe
+        self._reward = compile_static(reward) if compile else reward
         self._obs: Observation | None = None
 
     @property
@@ -117,7 +123,7 @@ class FlockEnv:
             raise RuntimeError("call reset() before step()")
         change = self.flock.step(actions)
         next_obs = self.observe(change.acted)
-        reward = self._reward(next_obs, self.reward_cfg)
+        reward = self._reward(next_obs)
         obs = self.observe() if bool((change.joined | change.left).any()) else next_obs
         self._obs = obs
         return StepResult(

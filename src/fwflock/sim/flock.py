@@ -22,6 +22,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from fwflock.compiling import compile_static
 from fwflock.config import ConfigError, ScenarioConfig, SimConfig
 from fwflock.sim.kinematics import (
     PHI,
@@ -142,7 +143,7 @@ class Flock:
         self.seed(seed)
         self.kinematics = FixedWingKinematics(self.sim_cfg)
         self.leader = leader if leader is not None else make_leader(self.scenario_cfg.leader)
-        self._advance = torch.compile(self._advance_impl, dynamic=False) if compile else self._advance_impl
+        self._advance = compile_static(self._advance_impl) if compile else self._advance_impl
         self.action_high = torch.tensor(
             [self.sim_cfg.max_roll_action, self.sim_cfg.max_speed_action], device=self.device, dtype=self.dtype
         )

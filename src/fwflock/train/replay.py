@@ -12,6 +12,8 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from fwflock.compiling import compile_static
+
 
 class Batch(NamedTuple):
     """A minibatch, each field ``[P, B, ...]``."""
@@ -51,7 +53,7 @@ class ReplayBuffer:
         self.storage = self._store[:, :capacity]
         self.pos = torch.zeros(runs, dtype=torch.long, device=device)
         self.size = torch.zeros(runs, dtype=torch.long, device=device)
-        self._add = torch.compile(_add, dynamic=False) if compile else _add
+        self._add = compile_static(_add) if compile else _add
 
     def add(
         self,
