@@ -10,13 +10,12 @@ For each embedding and population size P it measures, in this run and side by si
   ``StackedAdam``. For timing only: it steps a run's actor even on a minibatch without delta > 0;
 - ``engine``: what ``fwflock train --compile`` runs: the fused engine
   (:class:`~fwflock.train.fused.FusedLearner`: minibatch gather, forward, backward, positive-TD
-  mask, both Adam steps and the next step's actions in one compiled graph over flat parameters),
-  the compiled environment step and replay write, all compiled with ``fwflock.compiling``'s guard
-  filter.
+  mask and both Adam steps in one compiled graph over flat parameters), the compiled act step,
+  environment step and replay write, all compiled with ``fwflock.compiling``'s guard filter.
 
-``--ablation`` adds two engine rows: ``engine, all guards`` (every Dynamo guard kept) and
-``engine, act apart`` (the next step's actions computed in a call of their own, as before
-the update folded them in). The variants are timed in turn within each repeat.
+``--ablation`` adds the row ``engine, all guards``: the same engine with every Dynamo guard kept.
+The variants are timed in turn within each repeat, so that a change in the machine's load affects
+them alike.
 
 A step is one decision step of every run plus one update of every run, so updates/s per run is
 also steps/s. The projection multiplies the time per run-update by the paper's 1.8 M updates; the
@@ -50,7 +49,6 @@ VARIANTS = {
     "eager": "eager PyTorch, per-parameter Adam",
     "engine": "what `fwflock train --compile` runs",
     "engine, all guards": "the engine with every Dynamo guard (no fwflock.compiling filter)",
-    "engine, act apart": "the engine with the next step's actions in a call of their own",
 }
 
 
@@ -65,7 +63,6 @@ def _group(embedding: str, runs: int, variant: str) -> Group:
         g = Group(embedding, list(range(runs)), st)
     finally:
         compiling.FILTER_GUARDS = True
-    g.fold_explore = variant not in ("eager", "engine, act apart")
     if not engine:
         g.learner = _naive(g.learner)
     return g
@@ -92,7 +89,7 @@ def _steps(g: Group, steps: int) -> None:
     for k in range(steps):
         if k % 60 == 0:
             g.begin_episode()
-        g.step(0.1, True, 64, more=k % 60 != 59)
+        g.step(0.1, True, 64)
 
 
 def measure_many(
@@ -180,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--ablation",
         action="store_true",
-        help="also time the engine with all Dynamo guards, and with the next actions in a call of their own",
+        help="also time the engine with all of Dynamo's guards (no fwflock.compiling filter)",
     )
     p.add_argument(
         "--concurrent",
@@ -209,13 +206,13 @@ def main(argv: list[str] | None = None) -> int:
             f"# {emb}: {f / 1e6:.0f} MFLOP per update; at that rate the arithmetic alone takes {floor * 1e3:.2f} ms,"
             f" {PAPER_UPDATES * floor / 3600:.2f} h per paper run"
         )
-    print()
+    variants = ["eager", "engine"] + (["engine, all guards"] if args.ablation else [])
+    print("\n".join(f"# {v}: {VARIANTS[v]}" for v in variants) + "\n")
     cols = ["embedding", "P", "engine", "ms/step", "ms per run-update", "updates/s per run", "vs eager"]
     cols += ["paper run (1.8 M)", "warm-up s"]
     print("| " + " | ".join(cols) + " |")
     print("|---|---|---|---|---|---|---|---|---|")
     best: dict[str, float] = {}
-    variants = ["eager", "engine"] + (["engine, all guards", "engine, act apart"] if args.ablation else [])
     for emb in args.embeddings:
         for runs in args.populations:
             res = measure_many(emb, runs, variants, args.steps, args.repeats)

@@ -156,22 +156,3 @@ def test_compiled_fused_engine_matches_reference():
     _close(ref, fus)
     batch = _batch(p=2, b=5)
     torch.testing.assert_close(fus.act(batch.s_e, batch.s_o, batch.mask), ref.act(batch.s_e, batch.s_o, batch.mask))
-
-
-def test_update_and_explore_is_update_then_explore():
-    """The compiled call that also returns the next actions acts with the updated actor."""
-    _, fus = _pair([("semp", 0), ("semp", 1)], compile=True)
-    twin = copy.deepcopy(fus)
-    rb = ReplayBuffer(2, 200, 4)
-    for k in range(10):
-        rb.add(torch.ones(2, 3, dtype=torch.bool), *_batch(p=2, b=3, seed=k))
-    obs, high = _batch(p=2, b=5, seed=20), torch.tensor([0.17, 1.0])
-    noise = torch.randn(2, 5, 2, generator=torch.Generator().manual_seed(3))
-    idx = rb.sample_indices(32, [torch.Generator().manual_seed(s) for s in (0, 1)])
-    stats, a = fus.update_and_explore(rb, idx, obs.s_e, obs.s_o, obs.mask, noise, torch.tensor(0.3), high)
-    ref = twin.update_from(rb, idx)
-    torch.testing.assert_close(stats.critic_loss, ref.critic_loss)
-    torch.testing.assert_close(fus.flat_a.flat, twin.flat_a.flat)
-    expected = twin.explore(obs.s_e, obs.s_o, obs.mask, noise, torch.tensor(0.3), high)
-    assert float((expected - twin.act(obs.s_e, obs.s_o, obs.mask)).abs().max()) > 0  # noise was added
-    torch.testing.assert_close(a, expected)  # with the updated actor, not the one before

@@ -239,30 +239,6 @@ def test_step_together_equals_separate_steps():
     assert torch.equal(a, a2) and torch.equal(b, b2)
 
 
-def _run_group(fold, episodes=3, compile=False):
-    from fwflock.train.group import Group
-
-    st = _settings(compile=compile)
-    g = Group("semp", [0, 1], st)
-    g.fold_explore = fold
-    steps = st.train.steps
-    for _ in range(episodes):
-        g.begin_episode()
-        for t in range(steps):
-            g.step(0.3, True, st.train.batch_size, more=t + 1 < steps)
-    return g
-
-
-def test_next_actions_computed_in_the_update_change_nothing():
-    """Folding the next step's exploration into the update call draws the same noise, acts the same."""
-    a, b = _run_group(fold=True), _run_group(fold=False)
-    assert int(a.replay.size.min()) > a.learning_starts  # updates ran, so folded actions were used
-    assert torch.equal(a.replay.storage, b.replay.storage)  # every executed action identical
-    for pa, pb in zip(a.learner.actor.parameters(), b.learner.actor.parameters()):
-        assert torch.equal(pa, pb)
-    assert all(torch.equal(ga.get_state(), gb.get_state()) for ga, gb in zip(a.gens, b.gens))
-
-
 def test_nan_stops_a_compiled_run_naming_the_step(tmp_path):
     """The fused graph's finiteness flag: a NaN reward in the replay stops the run."""
     tr = Trainer.create(_settings(episodes=3, checkpoint_every=1, compile=True), tmp_path / "run", progress=False)

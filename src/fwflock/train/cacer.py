@@ -127,21 +127,6 @@ class Learner:
         """One update of every run on its minibatch at slots ``idx [P, B]`` of ``replay``."""
         return self.update(gather(replay._store, idx, replay._sizes, replay.others))
 
-    def update_and_explore(
-        self,
-        replay: ReplayBuffer,
-        idx: Tensor,
-        s_e: Tensor,
-        s_o: Tensor,
-        mask: Tensor,
-        noise: Tensor,
-        sigma: Tensor,
-        high: Tensor,
-    ) -> tuple[UpdateStats, Tensor]:
-        """:meth:`update_from`, then :meth:`explore` with the updated actor: the next step's actions."""
-        stats = self.update_from(replay, idx)
-        return stats, self.explore(s_e, s_o, mask, noise, sigma, high)
-
     def update(self, batch: Batch) -> UpdateStats:
         """One PS-CACER update of every run on its own minibatch."""
         if self.reward_scale != 1.0:

@@ -189,11 +189,9 @@ class FusedLearner(Learner):
 
         self._compile = compile
         self._update_fn = fn
-        self._explore_fn = explore
         self._act = _compile(act) if compile else act
         self._explore = _compile(explore) if compile else explore
         self._from: Callable | None = None
-        self._from_explore: Callable | None = None
 
     def act(self, s_e: Tensor, s_o: Tensor, mask: Tensor) -> Tensor:
         with torch.no_grad():
@@ -216,33 +214,6 @@ class FusedLearner(Learner):
         with torch.no_grad():
             c_loss, a_loss, pos, finite, *_ = self._from(*self._state(), replay._store, idx)
         return UpdateStats(c_loss, a_loss, pos, finite)
-
-    def update_and_explore(
-        self,
-        replay: ReplayBuffer,
-        idx: Tensor,
-        s_e: Tensor,
-        s_o: Tensor,
-        mask: Tensor,
-        noise: Tensor,
-        sigma: Tensor,
-        high: Tensor,
-    ) -> tuple[UpdateStats, Tensor]:
-        """The update and the next step's actions in one compiled call (one call less per step)."""
-        if self._from_explore is None:
-            sizes, others, fn, explore = replay._sizes, replay.others, self._update_fn, self._explore_fn
-
-            def update_and_explore(*args: Tensor) -> tuple[Tensor, ...]:
-                *state, store, idx, s_e, s_o, mask, noise, sigma, high = args
-                out = fn(*state, gather(store, idx, sizes, others))
-                return *out, explore(state[0], s_e, s_o, mask, noise, sigma, high)  # state[0]: updated in place
-
-            self._from_explore = _compile(update_and_explore) if self._compile else update_and_explore
-        with torch.no_grad():
-            c_loss, a_loss, pos, finite, *_, a = self._from_explore(
-                *self._state(), replay._store, idx, s_e, s_o, mask, noise, sigma, high
-            )
-        return UpdateStats(c_loss, a_loss, pos, finite), a
 
     def _state(self) -> tuple[Tensor, ...]:
         return (self.flat_a.flat, self.flat_c.flat, self.m_a, self.v_a, self.t_a, self.m_c, self.v_c, self.t_c)

@@ -45,10 +45,6 @@ class Group:
         self.learning_starts = cfg.learning_starts
         self.obs = None
         self.device = dev
-        self.fold_explore = True
-        """Compute the next step's actions in the update's call (see :meth:`step`); False: separately."""
-        self._next_action: torch.Tensor | None = None
-        self._no_noise = torch.zeros(self.size, self.env.n_slots, 2, device=dev)
         self._sigma, self._sigma_t = math.nan, torch.tensor(math.nan)
         w = cfg.window
         self.win_reward = torch.zeros(self.size, w, dtype=torch.float64, device=dev)  # per-episode sums, ring
@@ -72,31 +68,20 @@ class Group:
 
     def begin_episode(self) -> None:
         self.obs = self.env.reset()  # n drawn from [min_followers, max_followers] per flock
-        self._next_action = None
         self.reset_episode_stats()
 
-    def step(
-        self,
-        sigma: float,
-        update: bool,
-        batch_size: int,
-        where: Callable[[], str] = lambda: "",
-        more: bool = False,
-    ) -> bool:
+    def step(self, sigma: float, update: bool, batch_size: int, where: Callable[[], str] = lambda: "") -> bool:
         """One decision step for every run of the group; returns True if an update ran.
 
         ``where`` describes the step for an error message; it is only called if one is raised.
-        ``more`` says that another step of this episode follows, with the same ``sigma``: the update
-        then also computes that step's actions with the updated actor (Algorithm 1, line 11), in the
-        same call. The random numbers are drawn in the same order either way.
         """
         obs = self.obs
+        n = obs.s_e.shape[1]
+        noise = torch.stack([torch.randn(n, 2, generator=g, device=self.device) for g in self.gens])
         if sigma != self._sigma:
             self._sigma, self._sigma_t = sigma, torch.tensor(sigma, device=self.device)
-        a, self._next_action = self._next_action, None
-        if a is None:
-            a = self.learner.explore(obs.s_e, obs.s_o, obs.s_o_mask, self._noise(), self._sigma_t, self.high)
-        res = self.env.step(a)  # a: [P, N, 2]
+        a = self.learner.explore(obs.s_e, obs.s_o, obs.s_o_mask, noise, self._sigma_t, self.high)  # [P, N, 2]
+        res = self.env.step(a)
         nxt = res.next_obs
         self.replay.add(
             res.acted, obs.s_e, obs.s_o, obs.s_o_mask, a, res.reward.total, nxt.s_e, nxt.s_o, nxt.s_o_mask
@@ -105,18 +90,10 @@ class Group:
         self.ep_reward += (res.reward.total.to(torch.float64) * acted).sum(1)
         self.ep_steps += acted.sum(1)
         self.ep_coll += (res.reward.collided.to(torch.float64) * acted).sum(1)
-        self.obs = obs = res.obs
+        self.obs = res.obs
         if not update or int(self.replay.size.min()) < self.learning_starts:
             return False
-        idx = self.replay.sample_indices(batch_size, self.gens)
-        if self.fold_explore:
-            noise = self._noise() if more else self._no_noise  # the last step: no draw, actions unused
-            stats, a_next = self.learner.update_and_explore(
-                self.replay, idx, obs.s_e, obs.s_o, obs.s_o_mask, noise, self._sigma_t, self.high
-            )
-            self._next_action = a_next if more else None
-        else:
-            stats = self.learner.update_from(self.replay, idx)
+        stats = self.learner.update_from(self.replay, self.replay.sample_indices(batch_size, self.gens))
         cl, al = stats.critic_loss.to(torch.float64), stats.actor_loss.to(torch.float64)
         if not bool(stats.finite):
             bad = int((~(torch.isfinite(cl) & torch.isfinite(al))).nonzero()[0])
@@ -126,11 +103,6 @@ class Group:
         self.log_pos += stats.positive_fraction.to(torch.float64)
         self.log_updates += 1
         return True
-
-    def _noise(self) -> torch.Tensor:
-        """``[P, N, 2]`` standard normal exploration noise, each run's from its own generator."""
-        n = self.env.n_slots
-        return torch.stack([torch.randn(n, 2, generator=g, device=self.device) for g in self.gens])
 
     def end_episode(self, episode: int) -> None:
         k = episode % self.win_reward.shape[1]

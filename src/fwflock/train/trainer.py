@@ -163,7 +163,7 @@ class Trainer:
                     update = self.global_step % cfg.update_every == 0
                     where = functools.partial(_where, self.episode, t, self.global_step)
                     for g in self.groups:
-                        g.step(sigma, update, cfg.batch_size, where, more=t + 1 < cfg.steps)
+                        g.step(sigma, update, cfg.batch_size, where)
                 for g in self.groups:
                     g.end_episode(self.episode)
                 self.episode += 1
