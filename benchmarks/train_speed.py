@@ -2,6 +2,7 @@
 
 Usage:
     python benchmarks/train_speed.py [--embeddings semp cnnmp lstm sa] [--populations 1 4] [--steps 150]
+                                     [--ablation] [--breakdown] [--concurrent K]
 
 For each embedding and population size P it measures, in this run and side by side:
 
@@ -15,7 +16,8 @@ For each embedding and population size P it measures, in this run and side by si
 
 ``--ablation`` adds the row ``engine, all guards``: the same engine with every Dynamo guard kept.
 The variants are timed in turn within each repeat, so that a change in the machine's load affects
-them alike.
+them alike. ``--breakdown`` times each part of the engine's step at P = 1: the update, the
+environment step, acting, the replay write and the minibatch indices.
 
 A step is one decision step of every run plus one update of every run, so updates/s per run is
 also steps/s. The projection multiplies the time per run-update by the paper's 1.8 M updates; the
@@ -124,6 +126,47 @@ def measure(embedding: str, runs: int, engine: bool, steps: int, repeats: int) -
     return measure_many(embedding, runs, [v], steps, repeats)[v]
 
 
+def breakdown(embedding: str, steps: int, repeats: int) -> dict[str, float]:
+    """Median ms per step spent in each part of the engine's step at P = 1 (the rest is bookkeeping)."""
+    g = _group(embedding, 1, "engine")
+    parts = {
+        "update (gather, losses, backward, both Adams)": (g.learner, "update_from"),
+        "environment step (eqs. 1, 4-5, observations, rewards)": (g.env, "step"),
+        "acting (actor, noise, clip)": (g.learner, "explore"),
+        "replay write": (g.replay, "add"),
+        "minibatch indices": (g.replay, "sample_indices"),
+    }
+    spent = dict.fromkeys(parts, 0.0)
+
+    def timed(name: str, fn):
+        def call(*args, **kw):
+            t0 = time.perf_counter()
+            out = fn(*args, **kw)
+            spent[name] += time.perf_counter() - t0
+            return out
+
+        return call
+
+    g.begin_episode()
+    while int(g.replay.size.min()) < 64 + 8:
+        _steps(g, 60)
+    _steps(g, 65)
+    for name, (obj, attr) in parts.items():
+        setattr(obj, attr, timed(name, getattr(obj, attr)))
+    per: dict[str, list[float]] = {k: [] for k in [*parts, "total"]}
+    for _ in range(repeats):
+        for k in spent:
+            spent[k] = 0.0
+        t0 = time.perf_counter()
+        _steps(g, steps)
+        per["total"].append((time.perf_counter() - t0) / steps * 1e3)
+        for k, v in spent.items():
+            per[k].append(v / steps * 1e3)
+    out = {k: statistics.median(v) for k, v in per.items()}
+    out["the rest (noise, episode statistics, calls)"] = out["total"] - sum(out[k] for k in parts)
+    return out
+
+
 def _measure_in_process(emb: str, runs: int, engine: bool, steps: int, repeats: int, threads: int) -> list[float]:
     torch.set_num_threads(threads)
     return measure(emb, runs, engine, steps, repeats)[0]
@@ -180,6 +223,9 @@ def main(argv: list[str] | None = None) -> int:
         help="also time the engine with all of Dynamo's guards (no fwflock.compiling filter)",
     )
     p.add_argument(
+        "--breakdown", action="store_true", help="also time each part of the engine's step at P = 1, per embedding"
+    )
+    p.add_argument(
         "--concurrent",
         type=int,
         default=0,
@@ -229,6 +275,14 @@ def main(argv: list[str] | None = None) -> int:
                     f"| {base / per_run:.2f}x | {hours:.2f} h | {warm:.0f} |",
                     flush=True,
                 )
+    if args.breakdown:
+        for emb in args.embeddings:
+            parts = breakdown(emb, args.steps, args.repeats)
+            total = parts.pop("total")
+            print(f"\n# {emb} engine, P = 1: {total:.2f} ms per step, median of {args.repeats} x {args.steps} steps")
+            print("| part | ms/step | share |\n|---|---|---|")
+            for k, v in parts.items():
+                print(f"| {k} | {v:.2f} | {100 * v / total:.0f}% |")
     if args.concurrent > 1:
         emb = args.embeddings[0]
         alone = statistics.median(measure(emb, 1, True, args.steps, args.repeats)[0])
