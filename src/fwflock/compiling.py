@@ -2,8 +2,9 @@
 
 Every call of a compiled function first evaluates its Dynamo guards. For the functions here that
 is hundreds of checks: on each module attribute, parameter name and layer size the closure can
-reach. The training loop calls five such functions per step, and the checks cost about 5-8% of a
-SEMP training step (``benchmarks/train_speed.py --ablation``).
+reach. The training loop calls five such functions per step; dropping those checks saved 0-9% of
+a training step at P = 1 in two runs of ``benchmarks/train_speed.py --ablation`` (within the noise
+at P = 4).
 
 :func:`compile_static` keeps only the guards that can change between two calls of one instance:
 the tensor arguments' shapes, strides, dtypes and devices, and the global state (grad mode,

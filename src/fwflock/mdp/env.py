@@ -73,7 +73,7 @@ class FlockEnv:
     ) -> None:
         self.flock = Flock(batch_size, sim, scenario, leader, device=device, seed=seed, compile=compile)
         self.reward_cfg = reward or RewardConfig()
-        cfg = self.reward_cfg
+        cfg = self.reward_cfg  # fixed for the env's life: the compiled reward is not guarded on it
 
         def reward(obs: Observation) -> Reward:
             return compute_reward(obs, cfg)
