@@ -94,6 +94,13 @@ def _steps(g: Group, steps: int) -> None:
         g.step(0.1, True, 64)
 
 
+def _warm_up(g: Group) -> None:
+    """Fill the replay past learning_starts, then run every path of a step once (compiling it)."""
+    while int(g.replay.size.min()) < 64 + 8:
+        _steps(g, 60)
+    _steps(g, 65)
+
+
 def measure_many(
     embedding: str, runs: int, variants: list[str], steps: int, repeats: int
 ) -> dict[str, tuple[list[float], float]]:
@@ -105,11 +112,8 @@ def measure_many(
     groups, warm = {}, {}
     for v in variants:
         t0 = time.perf_counter()
-        g = groups[v] = _group(embedding, runs, v)
-        g.begin_episode()
-        while int(g.replay.size.min()) < 64 + 8:  # fill past learning_starts
-            _steps(g, 60)
-        _steps(g, 65)  # warm up the update (compiles it) and every path of a step
+        groups[v] = _group(embedding, runs, v)
+        _warm_up(groups[v])
         warm[v] = time.perf_counter() - t0
     out: dict[str, list[float]] = {v: [] for v in variants}
     for _ in range(repeats):
@@ -147,10 +151,7 @@ def breakdown(embedding: str, steps: int, repeats: int) -> dict[str, float]:
 
         return call
 
-    g.begin_episode()
-    while int(g.replay.size.min()) < 64 + 8:
-        _steps(g, 60)
-    _steps(g, 65)
+    _warm_up(g)
     for name, (obj, attr) in parts.items():
         setattr(obj, attr, timed(name, getattr(obj, attr)))
     per: dict[str, list[float]] = {k: [] for k in [*parts, "total"]}
