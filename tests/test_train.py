@@ -257,3 +257,23 @@ def test_nan_stops_a_compiled_run_naming_the_step(tmp_path):
     good = Trainer.resume(tmp_path / "run", progress=False)
     assert good.episode == 1
     assert all(bool(torch.isfinite(p).all()) for p in good.groups[0].learner.critic.parameters())
+
+
+def test_sigma_units_absolute_scales_the_noise_per_action():
+    """sigma in rad and m/s, not in half-ranges: the roll noise is 1 / (pi/18) times larger."""
+    from fwflock.train.group import Group
+
+    dev = {}
+    for units in ("half_range", "absolute"):
+        g = Group("semp", [0], _settings(sigma_units=units))
+        g.begin_episode()
+        obs = g.obs
+        g.step(0.01, False, 32)  # small sigma: no clipping
+        k = int(g.replay.size[0])  # the followers present, slots 0..k-1, stored in slot order
+        assert k >= 3
+        a = g.replay.storage[0, :k, sum(g.replay._sizes[:3]) : sum(g.replay._sizes[:4])]  # executed actions
+        mean = g.learner.act(obs.s_e, obs.s_o, obs.s_o_mask)[0, :k]
+        dev[units] = a - mean
+    ratio = dev["absolute"] / dev["half_range"]
+    torch.testing.assert_close(ratio[:, 0], torch.full_like(ratio[:, 0], 18 / math.pi))
+    torch.testing.assert_close(ratio[:, 1], torch.ones_like(ratio[:, 1]))

@@ -376,6 +376,9 @@ class NetConfig:
         )
 
 
+SIGMA_UNITS = ("half_range", "absolute")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """PS-CACER (Algorithm 1) and the run around it. Defaults are the paper's (Sec. IV-A, Table I)."""
@@ -395,11 +398,16 @@ class TrainConfig:
     lr_critic: float = 1e-4
     """Adam learning rate of the critic. Sec. IV-A."""
     sigma_start: float = 0.5
-    """Exploration noise std at episode 0, in units of the action half-range. Sec. IV-A."""
+    """Exploration noise std at episode 0, in the units of ``sigma_units``. Sec. IV-A."""
     sigma_end: float = 0.05
     """Exploration noise std after ``sigma_episodes``, held from then on. Sec. IV-A."""
     sigma_episodes: int = 2000
     """Episodes over which sigma anneals exponentially from start to end. Sec. IV-A."""
+    sigma_units: str = "half_range"
+    """What sigma is measured in; the paper does not say. ``half_range`` (ours, the default): each
+    action's half-range, pi/18 rad for a_r and 1 m/s for a_v, so sigma = 0.05 is 0.0087 rad of roll.
+    ``absolute``: radians and m/s, so sigma = 0.05 is 0.05 rad of roll (0.29 of its half-range) and
+    sigma = 0.5 clips the roll increment at its bounds most of the time."""
     update_every: int = 1
     """Decision steps between updates (Algorithm 1: 1, an update at every step)."""
     reward_scale: float = 1.0
@@ -454,6 +462,7 @@ class TrainConfig:
         for name in ("lr_actor", "lr_critic"):
             v = getattr(self, name)
             _check(_finite(v) and 0 < v <= 1, c, name, "in (0, 1]", v)
+        _check(self.sigma_units in SIGMA_UNITS, c, "sigma_units", f"one of {', '.join(SIGMA_UNITS)}", self.sigma_units)
         _check(_finite(self.sigma_start) and self.sigma_start >= 0, c, "sigma_start", ">= 0", self.sigma_start)
         _check(_finite(self.sigma_end) and self.sigma_end >= 0, c, "sigma_end", ">= 0", self.sigma_end)
         _check(
