@@ -403,7 +403,11 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument(
         "--seeds", "--seed", type=int, nargs="+", help="seed(s), default 0; each (embedding, seed) is a run"
     )
-    train.add_argument("--preset", help="paper (default; Algorithm 1 as published), fast, quick, smoke")
+    train.add_argument(
+        "--preset",
+        help="paper (default; Algorithm 1 as published), scaled (the same with rewards x 0.01: it learns), fast, "
+        "quick, smoke",
+    )
     train.add_argument("--episodes", type=int, help="override the preset's number of episodes M")
     train.add_argument("--out", help="run folder (config, checkpoint, logs, weights)")
     train.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its checkpoint")

@@ -403,11 +403,12 @@ class TrainConfig:
     """Exploration noise std after ``sigma_episodes``, held from then on. Sec. IV-A."""
     sigma_episodes: int = 2000
     """Episodes over which sigma anneals exponentially from start to end. Sec. IV-A."""
-    sigma_units: str = "half_range"
-    """What sigma is measured in; the paper does not say. ``half_range`` (ours, the default): each
-    action's half-range, pi/18 rad for a_r and 1 m/s for a_v, so sigma = 0.05 is 0.0087 rad of roll.
-    ``absolute``: radians and m/s, so sigma = 0.05 is 0.05 rad of roll (0.29 of its half-range) and
-    sigma = 0.5 clips the roll increment at its bounds most of the time."""
+    sigma_units: str = "absolute"
+    """What sigma is measured in; the paper does not say. ``absolute`` (the default): the actions' own
+    units, rad for a_r and m/s for a_v, so sigma = 0.05 is 0.05 rad of roll (0.29 of its half-range
+    pi/18) and sigma = 0.5 puts most roll increments at their bounds. ``half_range``: each action's
+    half-range, so sigma = 0.05 is 0.0087 rad of roll; with it the policy does not learn (README,
+    "Exploration units"). Runs saved before this field existed used ``half_range``."""
     update_every: int = 1
     """Decision steps between updates (Algorithm 1: 1, an update at every step)."""
     reward_scale: float = 1.0

@@ -59,6 +59,8 @@ class ReproPreset:
 REPRO_PRESETS: dict[str, ReproPreset] = {
     # The paper's protocol: Algorithm 1 as published, 3 seeds, 200 test episodes of 180 steps.
     "paper": ReproPreset(train="paper", seeds=(0, 1, 2), compile=True),
+    # The same with the `scaled` training preset (rewards x 0.01 inside the learner), which learns.
+    "scaled": ReproPreset(train="scaled", seeds=(0, 1, 2), compile=True),
     # Under 20 min on a 2-core machine: the `quick` training preset (150 episodes, reward scale 0.01),
     # 2 seeds, 50 test episodes per n. It shows early learning, not the paper's converged policies.
     "quick": ReproPreset(train="quick", seeds=(0, 1), eval_episodes=50),

@@ -18,6 +18,9 @@ PRESETS: dict[str, TrainConfig] = {
     # Fewer, larger updates: a minibatch of 256 every 4 steps (same samples seen per step as the
     # paper, a quarter of the updates). Not the paper's algorithm schedule; report it separately.
     "fast": TrainConfig(batch_size=256, update_every=4, learning_starts=256),
+    # The paper's protocol with rewards x 0.01 inside the learner (ours): with the raw rewards the
+    # critic collapses to a constant (README, "Reward scale"). The setting that reproduces Table II here.
+    "scaled": TrainConfig(reward_scale=0.01),
     # Minutes: a short run that learns visibly on a laptop (`fwflock reproduce --preset quick`, the
     # learning test). Algorithm 1 unchanged; ours are the constant exploration and a reward scale that
     # lets the critic reach the returns' scale quickly (see README, "Reward scale").
@@ -27,6 +30,7 @@ PRESETS: dict[str, TrainConfig] = {
         sigma_start=0.5,
         sigma_end=0.5,
         sigma_episodes=0,
+        sigma_units="half_range",  # as when its results (README, the learning test) were measured
         lr_critic=1e-3,
         log_every=10,
         checkpoint_every=50,
@@ -111,7 +115,7 @@ class Settings:
             embeddings=list(d["embeddings"]),
             seeds=[int(s) for s in d["seeds"]],
             preset=d["preset"],
-            train=TrainConfig(**d["train"]),
+            train=TrainConfig(**{"sigma_units": "half_range", **d["train"]}),  # runs saved before it existed
             sim=SimConfig(**d["sim"]),
             scenario=ScenarioConfig(**d["scenario"]),
             reward=RewardConfig(**d["reward"]),
