@@ -439,7 +439,10 @@ def build_parser() -> argparse.ArgumentParser:
     sq.set_defaults(func=_cmd_squad)
     rp = sub.add_parser("reproduce", help="train the four embeddings, evaluate them, write Table II and Figs. 4-6")
     rp.add_argument(
-        "--preset", default="quick", help="paper (the full protocol), quick (~12 min here), micro (seconds)"
+        "--preset",
+        default="quick",
+        help="paper (the full protocol), scaled (the same with rewards x 0.01: it learns), quick (~12 min here), "
+        "micro (seconds)",
     )
     rp.add_argument("--out", default="runs/reproduce", help="output folder (training runs and report/)")
     rp.add_argument("--embedding", nargs="+", default=["lstm", "sa", "cnnmp", "semp"], help="embeddings to compare")
