@@ -22,7 +22,7 @@ from safetensors.torch import save_file
 from fwflock.config import NetConfig, RewardConfig, SimConfig
 from fwflock.nets import Actor
 from fwflock.train.checkpoint import CheckpointError
-from fwflock.train.settings import Settings, net_config_from_json
+from fwflock.train.settings import PRESETS, Settings, net_config_from_json
 
 POLICY_FORMAT = "fwflock-policy-1"
 
@@ -168,6 +168,22 @@ def package_run(run: str | Path, out: str | Path) -> Path:
     return save_policy(out, pol.actor.state_dict(), pol.net, pol.sim, pol.reward, info)
 
 
+# Fields of TrainConfig that say how a run was executed or logged, not what it learned.
+_NOT_SETTINGS = ("episodes", "compile", "threads", "flush_denormal", "log_every", "checkpoint_every")
+
+
+def _changed(info: dict) -> str:
+    """The training settings in ``info`` that differ from its preset's, as ``key=value`` (or "none")."""
+    train, preset = info.get("train"), PRESETS.get(info.get("preset", ""))
+    if not train or preset is None:
+        return "unknown"
+    if "sigma_units" not in train:  # saved before the field existed, when half_range was the only reading
+        train = {**train, "sigma_units": "half_range"}
+    ref = dataclasses.asdict(preset)
+    diff = [f"{k}={train[k]}" for k in ref if k not in _NOT_SETTINGS and k in train and train[k] != ref[k]]
+    return ", ".join(diff) or "none"
+
+
 def write_model_card(folder: str | Path = SHIPPED) -> Path:
     """(Re)write ``MODEL_CARD.md`` in ``folder`` from the training info of every policy file there."""
     folder = Path(folder)
@@ -180,9 +196,9 @@ def write_model_card(folder: str | Path = SHIPPED) -> Path:
         "that metadata. A policy trained for fewer episodes than planned is a *partial* run of the",
         "preset named: its numbers are not the paper's converged result.",
         "",
-        "| file | embedding | preset | seed | episodes trained / planned | wall time | G_Avg, last 100 episodes |"
-        " collision rate, last 100 episodes | runs in the same process | machine | torch |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| file | embedding | preset | changed from the preset | seed | episodes trained / planned | wall time |"
+        " G_Avg, last 100 episodes | collision rate, last 100 episodes | runs in the same process | machine | torch |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for path in sorted(folder.glob("*.safetensors")):
         pol = load_policy(path)
@@ -190,15 +206,16 @@ def write_model_card(folder: str | Path = SHIPPED) -> Path:
         done, planned = i.get("episodes"), i.get("episodes_planned")
         share = f" ({100 * done / planned:.1f}%)" if done and planned else ""
         lines.append(
-            f"| {path.name} | {pol.net.embedding} | {i.get('preset')} | {i.get('seed')} | {done} / {planned}{share} "
+            f"| {path.name} | {pol.net.embedding} | {i.get('preset')} | {_changed(i)} | {i.get('seed')} "
+            f"| {done} / {planned}{share} "
             f"| {i.get('train_wall_s', 0) / 3600:.2f} h | {i.get('final_avg_reward_100ep', math.nan):.1f} "
             f"| {i.get('final_collision_rate_100ep', math.nan):.3f}% | {', '.join(i.get('trained_with', []))} "
             f"| {i.get('machine')} | {i.get('torch')} |"
         )
     lines += [
         "",
-        "Training settings are the `paper` preset (Sec. IV-A and Table I; see the README) unless the",
-        "preset column says otherwise; the full settings are in each file's `info.train` metadata. Runs",
+        "Training settings are the preset named (`paper`: Sec. IV-A and Table I; see the README) with the",
+        "changes listed; the full settings are in each file's `info.train` metadata. Runs",
         "trained in one process share its wall time (they step in lockstep), and every run here shared",
         "the 2-core machine with other jobs, so wall times are not speed measurements.",
         "",
