@@ -11,7 +11,7 @@ from fwflock.reproduce import PAPER_TABLE2, reproduce
 REPORT = ("table2.md", "table2.csv", "fig4_learning_curves.png", "fig6_boxplots.png", "fig5_squad.png")
 
 
-def _check_report(out, methods, seeds):
+def _check_report(out, methods, seeds, episodes=2):
     report = out / "report"
     for name in REPORT:
         assert (report / name).stat().st_size > 200, name
@@ -32,7 +32,7 @@ def _check_report(out, methods, seeds):
 
     for m in methods:
         pol = load_policy(report / "policies" / f"{m}-seed{seeds[0]}.safetensors")
-        assert pol.net.embedding == m and pol.info["episodes"] == 2
+        assert pol.net.embedding == m and pol.info["episodes"] == episodes
     assert all(r["curve"] for r in runs if r["run"])
 
 
@@ -52,12 +52,13 @@ def test_reproduce_micro_on_a_local_ray_instance(tmp_path):
     ray = pytest.importorskip("ray")
     out = tmp_path / "rep"
     try:
-        reproduce(out, "micro", ("semp",), (0,), ray_address="local", log=lambda *_: None)
+        reproduce(out, "micro", ("semp",), (0,), ray_address="local", log=lambda *_: None, episodes=3)
     finally:
         ray.shutdown()
-    _check_report(out, ["semp"], [0])
+    _check_report(out, ["semp"], [0], episodes=3)  # the episodes override reaches the remote job
 
 
 def test_reproduce_rejects_unknown_preset_and_embedding(tmp_path):
     assert main(["reproduce", "--preset", "huge", "--out", str(tmp_path)]) == 2
     assert main(["reproduce", "--preset", "micro", "--embedding", "gru", "--out", str(tmp_path)]) == 2
+    assert main(["reproduce", "--preset", "micro", "--episodes", "0", "--out", str(tmp_path)]) == 2

@@ -260,6 +260,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         tuple(args.seeds) if args.seeds is not None else None,
         args.workers,
         args.ray,
+        episodes=args.episodes,
     )
     print((Path(args.out) / "report" / "table2.md").read_text())
     for name, path in files.items():
@@ -447,6 +448,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--out", default="runs/reproduce", help="output folder (training runs and report/)")
     rp.add_argument("--embedding", nargs="+", default=["lstm", "sa", "cnnmp", "semp"], help="embeddings to compare")
     rp.add_argument("--seeds", type=int, nargs="+", help="seeds (default: the preset's)")
+    rp.add_argument("--episodes", type=int, help="training episodes M per run (default: the preset's)")
     rp.add_argument("--workers", type=int, default=2, help="local worker processes (one run each at a time)")
     rp.add_argument("--ray", metavar="ADDRESS", help="run the jobs on a Ray cluster ('local' starts one here)")
     rp.set_defaults(func=_cmd_reproduce)

@@ -159,8 +159,12 @@ def reproduce(
     ray_address: str | None = None,
     eval_seed: int = 10_000,
     log=print,
+    episodes: int | None = None,
 ) -> dict[str, Path]:
-    """Train, evaluate and report; returns the report's files by name."""
+    """Train, evaluate and report; returns the report's files by name.
+
+    ``episodes`` overrides the preset's training episodes M (None keeps them).
+    """
     from fwflock.nets import EMBEDDINGS
     from fwflock.train.settings import PRESETS, Settings
 
@@ -168,13 +172,15 @@ def reproduce(
         raise ConfigError(f"--preset must be one of {sorted(REPRO_PRESETS)} (got {preset!r})")
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1 (got {workers})")
+    if episodes is not None and episodes < 1:
+        raise ConfigError(f"--episodes must be >= 1 (got {episodes})")
     for e in embeddings:
         EMBEDDINGS.lookup(e, "--embedding")
     rp = REPRO_PRESETS[preset]
     seeds = tuple(seeds) if seeds is not None else rp.seeds
     train = PRESETS[rp.train]
-    if rp.episodes is not None:
-        train = dataclasses.replace(train, episodes=rp.episodes)
+    if (episodes or rp.episodes) is not None:
+        train = dataclasses.replace(train, episodes=episodes or rp.episodes)
     train = dataclasses.replace(train, threads=1, compile=rp.compile)
     out = Path(out)
     specs = []
