@@ -22,7 +22,7 @@ from safetensors.torch import save_file
 from fwflock.config import NetConfig, RewardConfig, SimConfig
 from fwflock.nets import Actor
 from fwflock.train.checkpoint import CheckpointError
-from fwflock.train.settings import PRESETS, Settings, net_config_from_json
+from fwflock.train.settings import PRESETS, Settings, net_config_from_json, train_config_from_json
 
 POLICY_FORMAT = "fwflock-policy-1"
 
@@ -174,13 +174,11 @@ _NOT_SETTINGS = ("episodes", "compile", "threads", "flush_denormal", "log_every"
 
 def _changed(info: dict) -> str:
     """The training settings in ``info`` that differ from its preset's, as ``key=value`` (or "none")."""
-    train, preset = info.get("train"), PRESETS.get(info.get("preset", ""))
-    if not train or preset is None:
+    saved, preset = info.get("train"), PRESETS.get(info.get("preset", ""))
+    if not saved or preset is None:
         return "unknown"
-    if "sigma_units" not in train:  # saved before the field existed, when half_range was the only reading
-        train = {**train, "sigma_units": "half_range"}
-    ref = dataclasses.asdict(preset)
-    diff = [f"{k}={train[k]}" for k in ref if k not in _NOT_SETTINGS and k in train and train[k] != ref[k]]
+    train, ref = dataclasses.asdict(train_config_from_json(saved)), dataclasses.asdict(preset)
+    diff = [f"{k}={train[k]}" for k in ref if k not in _NOT_SETTINGS and train[k] != ref[k]]
     return ", ".join(diff) or "none"
 
 

@@ -42,8 +42,9 @@ class Group:
         self.replay = ReplayBuffer(self.size, cfg.buffer_size, self.env.n_slots - 1, device=dev, compile=cfg.compile)
         self.gens = [torch.Generator(device=dev).manual_seed(s + 7_777_777) for s in seeds]
         self.high = self.env.flock.action_high
-        # explore_clip scales the noise by the half-range; in absolute units, undo that.
-        self._noise_unit = 1.0 / self.high if cfg.sigma_units == "absolute" else None
+        # explore_clip scales sigma by each action's half-range; in absolute units, sigma per action
+        # is divided by it first (once per change of sigma, not per step).
+        self._sigma_unit = 1.0 / self.high if cfg.sigma_units == "absolute" else torch.ones_like(self.high)
         self.learning_starts = cfg.learning_starts
         self.obs = None
         self.device = dev
@@ -80,10 +81,8 @@ class Group:
         obs = self.obs
         n = obs.s_e.shape[1]
         noise = torch.stack([torch.randn(n, 2, generator=g, device=self.device) for g in self.gens])
-        if self._noise_unit is not None:
-            noise = noise * self._noise_unit
         if sigma != self._sigma:
-            self._sigma, self._sigma_t = sigma, torch.tensor(sigma, device=self.device)
+            self._sigma, self._sigma_t = sigma, sigma * self._sigma_unit  # [2]
         a = self.learner.explore(obs.s_e, obs.s_o, obs.s_o_mask, noise, self._sigma_t, self.high)  # [P, N, 2]
         res = self.env.step(a)
         nxt = res.next_obs

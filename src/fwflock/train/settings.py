@@ -75,6 +75,11 @@ def env_seed(seeds: list[int]) -> int:
     return out
 
 
+def train_config_from_json(d: dict[str, Any]) -> TrainConfig:
+    """A :class:`TrainConfig` from its JSON form; runs saved before ``sigma_units`` existed used half_range."""
+    return TrainConfig(**{"sigma_units": "half_range", **d})
+
+
 def net_config_from_json(d: dict[str, Any]) -> NetConfig:
     """A :class:`NetConfig` from its JSON form (lists back to tuples)."""
     return NetConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
@@ -115,7 +120,7 @@ class Settings:
             embeddings=list(d["embeddings"]),
             seeds=[int(s) for s in d["seeds"]],
             preset=d["preset"],
-            train=TrainConfig(**{"sigma_units": "half_range", **d["train"]}),  # runs saved before it existed
+            train=train_config_from_json(d["train"]),
             sim=SimConfig(**d["sim"]),
             scenario=ScenarioConfig(**d["scenario"]),
             reward=RewardConfig(**d["reward"]),
