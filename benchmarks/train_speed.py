@@ -11,13 +11,16 @@ For each embedding and population size P it measures, in this run and side by si
   ``StackedAdam``. For timing only: it steps a run's actor even on a minibatch without delta > 0;
 - ``engine``: what ``fwflock train --compile`` runs: the fused engine
   (:class:`~fwflock.train.fused.FusedLearner`: minibatch gather, forward, backward, positive-TD
-  mask and both Adam steps in one compiled graph over flat parameters), the compiled act step,
-  environment step and replay write, all compiled with ``fwflock.compiling``'s guard filter.
+  mask and both Adam steps in one compiled graph over flat parameters), and acting, the
+  environment step, the replay write and the episode sums as one more compiled graph, both
+  compiled with ``fwflock.compiling``'s guard filter.
 
-``--ablation`` adds the row ``engine, all guards``: the same engine with every Dynamo guard kept.
+``--ablation`` adds two rows: ``engine, unfused step``, the engine with acting, the environment
+step and the replay write compiled as separate calls (as before they were fused into one), and
+``engine, all guards``, the engine with every Dynamo guard kept.
 The variants are timed in turn within each repeat, so that a change in the machine's load affects
 them alike. ``--breakdown`` times each part of the engine's step at P = 1: the update, the
-environment step, acting, the replay write and the minibatch indices.
+fused acting-and-environment call and the minibatch indices.
 
 A step is one decision step of every run plus one update of every run, so updates/s per run is
 also steps/s. The projection multiplies the time per run-update by the paper's 1.8 M updates; the
@@ -51,6 +54,7 @@ VARIANTS = {
     "eager": "eager PyTorch, per-parameter Adam",
     "engine": "what `fwflock train --compile` runs",
     "engine, all guards": "the engine with every Dynamo guard (no fwflock.compiling filter)",
+    "engine, unfused step": "the engine with acting, the environment step and the replay write as separate calls",
 }
 
 
@@ -67,6 +71,8 @@ def _group(embedding: str, runs: int, variant: str) -> Group:
         compiling.FILTER_GUARDS = True
     if not engine:
         g.learner = _naive(g.learner)
+    if variant == "engine, unfused step":
+        g._fused_step = None  # Group.step falls back to its separately compiled parts
     return g
 
 
@@ -135,9 +141,7 @@ def breakdown(embedding: str, steps: int, repeats: int) -> dict[str, float]:
     g = _group(embedding, 1, "engine")
     parts = {
         "update (gather, losses, backward, both Adams)": (g.learner, "update_from"),
-        "environment step (eqs. 1, 4-5, observations, rewards)": (g.env, "step"),
-        "acting (actor, noise, clip)": (g.learner, "explore"),
-        "replay write": (g.replay, "add"),
+        "acting, environment step (eqs. 1, 4-8), replay write, episode sums": (g, "_act_and_store"),
         "minibatch indices": (g.replay, "sample_indices"),
     }
     spent = dict.fromkeys(parts, 0.0)
@@ -164,7 +168,7 @@ def breakdown(embedding: str, steps: int, repeats: int) -> dict[str, float]:
         for k, v in spent.items():
             per[k].append(v / steps * 1e3)
     out = {k: statistics.median(v) for k, v in per.items()}
-    out["the rest (noise, episode statistics, calls)"] = out["total"] - sum(out[k] for k in parts)
+    out["the rest (exploration noise, loss sums, calls)"] = out["total"] - sum(out[k] for k in parts)
     return out
 
 
@@ -253,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
             f"# {emb}: {f / 1e6:.0f} MFLOP per update; at that rate the arithmetic alone takes {floor * 1e3:.2f} ms,"
             f" {PAPER_UPDATES * floor / 3600:.2f} h per paper run"
         )
-    variants = ["eager", "engine"] + (["engine, all guards"] if args.ablation else [])
+    variants = ["eager", "engine"] + (["engine, unfused step", "engine, all guards"] if args.ablation else [])
     print("\n".join(f"# {v}: {VARIANTS[v]}" for v in variants) + "\n")
     cols = ["embedding", "P", "engine", "ms/step", "ms per run-update", "updates/s per run", "vs eager"]
     cols += ["paper run (1.8 M)", "warm-up s"]

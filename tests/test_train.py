@@ -242,16 +242,16 @@ def test_step_together_equals_separate_steps():
 def test_nan_stops_a_compiled_run_naming_the_step(tmp_path):
     """The fused graph's finiteness flag: a NaN reward in the replay stops the run."""
     tr = Trainer.create(_settings(episodes=3, checkpoint_every=1, compile=True), tmp_path / "run", progress=False)
-    replay = tr.groups[0].replay
-    real, calls = replay.add, [0]
+    replay, learner = tr.groups[0].replay, tr.groups[0].learner
+    real, calls = learner.update_from, [0]
 
-    def poisoned(*a):
-        real(*a)
+    def poisoned(rp, idx):
         calls[0] += 1
         if calls[0] == 15:  # in the second episode, after the first checkpoint
             replay._store[..., sum(replay._sizes[:4])] = math.nan  # the reward column of every row
+        return real(rp, idx)
 
-    replay.add = poisoned
+    learner.update_from = poisoned
     with pytest.raises(TrainingError, match=r"non-finite loss in run semp__seed0 at episode 1, step \d+"):
         tr.train()
     good = Trainer.resume(tmp_path / "run", progress=False)
@@ -277,3 +277,15 @@ def test_sigma_units_absolute_scales_the_noise_per_action():
     ratio = dev["absolute"] / dev["half_range"]
     torch.testing.assert_close(ratio[:, 0], torch.full_like(ratio[:, 0], 18 / math.pi))
     torch.testing.assert_close(ratio[:, 1], torch.ones_like(ratio[:, 1]))
+
+
+def test_compiled_step_stops_on_a_non_finite_action():
+    """The fused acting-and-environment graph checks the actions it flies, as check_actions does."""
+    from fwflock.train.group import Group
+
+    g = Group("semp", [0], _settings(compile=True))
+    g.begin_episode()
+    g.step(0.1, False, 32)
+    g.learner.flat_a.flat.fill_(math.nan)
+    with pytest.raises(TrainingError, match=r"non-finite action in run semp__seed0 at here"):
+        g.step(0.1, False, 32, lambda: "here")

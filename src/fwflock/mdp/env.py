@@ -11,7 +11,7 @@ from fwflock.compiling import compile_static
 from fwflock.config import RewardConfig, ScenarioConfig, SimConfig
 from fwflock.mdp.observation import Observation, observe
 from fwflock.mdp.reward import Reward, compute_reward
-from fwflock.sim.flock import Flock
+from fwflock.sim.flock import Flock, membership
 from fwflock.sim.leaders import Leader
 
 
@@ -32,6 +32,25 @@ class StepResult(NamedTuple):
     """Followers that left at the end of this step (``next_obs`` is their last state)."""
     truncated: Tensor
     """``[B]`` bool: the flock reached ``max_steps``; call :meth:`FlockEnv.reset` on it."""
+
+
+class Transition(NamedTuple):
+    """What :attr:`FlockEnv.transition_fn` computes for one decision step, before it is installed."""
+
+    state: Tensor
+    """``[B, 1+N, 6]`` UAV states after the step (joining followers not yet spawned)."""
+    setpoint: Tensor
+    """``[B, 1+N, 2]`` setpoints flown during the step."""
+    t: Tensor
+    """``[B]`` decision steps since reset, after the step."""
+    active: Tensor
+    """``[B, N]`` the squad after the step."""
+    next_obs: Observation
+    """s' for the followers that acted."""
+    reward: Reward
+    """Eqs. (6)-(8) on ``next_obs``."""
+    changed: Tensor
+    """``[2]`` bool: whether any follower joined, and whether any joined or left."""
 
 
 class FlockEnv:
@@ -75,11 +94,31 @@ class FlockEnv:
         self.reward_cfg = reward or RewardConfig()
         cfg = self.reward_cfg  # fixed for the env's life: the compiled reward is not guarded on it
 
-        def reward(obs: Observation) -> Reward:
-            return compute_reward(obs, cfg)
+        flock = self.flock
 
+        def transition(
+            state: Tensor,
+            setpoint: Tensor,
+            actions: Tensor,
+            active: Tensor,
+            sp_leader: Tensor,
+            eta: Tensor,
+            t: Tensor,
+            join_step: Tensor,
+            leave_step: Tensor,
+        ) -> Transition:
+            state, setpoint = flock._advance_impl(state, setpoint, actions, active, sp_leader, eta)
+            t = t + 1
+            now = membership(t, join_step, leave_step)
+            next_obs = observe(state[:, 0], setpoint[:, 0], state[:, 1:], active)  # s' of those who acted
+            reward = compute_reward(next_obs, cfg)
+            changed = torch.stack(((now & ~active).any(), (now != active).any()))  # [joined, joined or left]
+            return Transition(state, setpoint, t, now, next_obs, reward, changed)
+
+        self.transition_fn = transition
+        """The step's physics, squad update, s' and reward (eqs. 1, 4-8) as one pure function of tensors."""
+        self._transition = compile_static(transition) if compile else transition
         self._observe = compile_static(observe) if compile else observe
-        self._reward = compile_static(reward) if compile else reward
         self._obs: Observation | None = None
 
     @property
@@ -121,15 +160,22 @@ class FlockEnv:
         """Apply ``[B, N, 2]`` follower actions and advance every flock one decision step."""
         if self._obs is None:
             raise RuntimeError("call reset() before step()")
-        change = self.flock.step(actions)
-        next_obs = self.observe(change.acted)
-        reward = self._reward(next_obs)
-        obs = self.observe() if bool((change.joined | change.left).any()) else next_obs
+        f = self.flock
+        actions = f.check_actions(actions)
+        sp_l, eta = f.draw()
+        tr = self._transition(f.state, f.setpoint, actions, f.active, sp_l, eta, f.t, f.join_step, f.leave_step)
+        return self.commit(tr)
+
+    def commit(self, tr: Transition) -> StepResult:
+        """Install a :class:`Transition` computed from the current state (by :attr:`transition_fn`)."""
+        joined_any, changed = tr.changed.tolist()  # the step's one device sync
+        change = self.flock.commit(tr.state, tr.setpoint, tr.t, tr.active, joined_any)
+        obs = self.observe() if changed else tr.next_obs
         self._obs = obs
         return StepResult(
             obs=obs,
-            reward=reward,
-            next_obs=next_obs,
+            reward=tr.reward,
+            next_obs=tr.next_obs,
             acted=change.acted,
             joined=change.joined,
             left=change.left,

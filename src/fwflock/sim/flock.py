@@ -190,7 +190,7 @@ class Flock:
 
     # --- episode control ---------------------------------------------------------------------
     def _membership(self) -> Tensor:
-        return batch_fastest((self.t[:, None] >= self.join_step) & (self.t[:, None] < self.leave_step))
+        return membership(self.t, self.join_step, self.leave_step)
 
     def reset(
         self,
@@ -297,6 +297,34 @@ class Flock:
         sp = batch_fastest(torch.cat((sp_leader[:, None], sp_f), dim=1))  # [B, 1+N, 2]
         return self.kinematics.step(state, sp, eta), sp
 
+    def draw(self) -> tuple[Tensor, Tensor]:
+        """The coming decision step's randomness: the leader's setpoints ``[B, 2]`` and the noise eta.
+
+        eta is ``[B, 1+N, 3]`` (batch-fastest), drawn once per decision step. Drawing it apart from
+        the physics (:meth:`_advance_impl`) lets a caller fuse the physics into a larger compiled step.
+        """
+        sp_l = self.leader.setpoints(self)  # [B, 2]
+        b, m = self.state.shape[:2]
+        eta = torch.randn(3, m, b, generator=self.generator, device=self.device, dtype=self.dtype)
+        return sp_l, eta.permute(2, 1, 0) * self._sigma
+
+    def commit(self, state: Tensor, setpoint: Tensor, t: Tensor, active: Tensor, joined_any: bool) -> Membership:
+        """Install the state after a step's physics and squad ``active``, spawning the followers that joined.
+
+        ``joined_any`` says whether any slot joined (``active & ~self.active`` anywhere): the caller
+        knows it without another device sync when it computed the step in one graph.
+        """
+        acted = self.active
+        self.state, self.setpoint, self.t, self.active = state, setpoint, t, active
+        joined = active & ~acted
+        if joined_any:
+            fol = spawn_followers(
+                self.leader_state, self.follower_state, acted & active, joined, self.scenario_cfg, self.generator
+            )
+            self.state = batch_fastest(torch.cat((self.state[:, :1], fol), dim=1))
+            self.setpoint[:, 1:] = torch.where(joined[..., None], fol[..., [PHI, V]], self.setpoint[:, 1:])
+        return Membership(acted=acted, joined=joined, left=acted & ~active)
+
     def step(self, actions: Tensor) -> Membership:
         """Apply follower actions (eqs. 4-5), fly one decision step (eq. 1), update the squad.
 
@@ -307,19 +335,13 @@ class Flock:
             The squad changes made at the end of the step.
         """
         actions = self.check_actions(actions)
-        sp_l = self.leader.setpoints(self)  # [B, 2]
-        b, m = self.state.shape[:2]
-        eta = torch.randn(3, m, b, generator=self.generator, device=self.device, dtype=self.dtype)
-        eta = eta.permute(2, 1, 0) * self._sigma  # [B, 1+N, 3] batch-fastest, drawn once per decision step
-        self.state, self.setpoint = self._advance(self.state, self.setpoint, actions, self.active, sp_l, eta)
-        self.t = self.t + 1
-        acted = self.active
-        self.active = self._membership()
-        joined = self.active & ~acted
-        if bool(joined.any()):
-            fol = spawn_followers(
-                self.leader_state, self.follower_state, acted & self.active, joined, self.scenario_cfg, self.generator
-            )
-            self.state = batch_fastest(torch.cat((self.state[:, :1], fol), dim=1))
-            self.setpoint[:, 1:] = torch.where(joined[..., None], fol[..., [PHI, V]], self.setpoint[:, 1:])
-        return Membership(acted=acted, joined=joined, left=acted & ~self.active)
+        sp_l, eta = self.draw()
+        state, setpoint = self._advance(self.state, self.setpoint, actions, self.active, sp_l, eta)
+        t = self.t + 1
+        active = membership(t, self.join_step, self.leave_step)
+        return self.commit(state, setpoint, t, active, bool((active & ~self.active).any()))
+
+
+def membership(t: Tensor, join_step: Tensor, leave_step: Tensor) -> Tensor:
+    """``[B, N]`` bool: the slots in the squad at step ``t [B]`` (``join_step <= t < leave_step``)."""
+    return batch_fastest((t[:, None] >= join_step) & (t[:, None] < leave_step))

@@ -189,6 +189,8 @@ class FusedLearner(Learner):
 
         self._compile = compile
         self._update_fn = fn
+        self.explore_fn = explore
+        """Acting as a pure function of the flat actor weights, for a caller's own compiled step."""
         self._act = _compile(act) if compile else act
         self._explore = _compile(explore) if compile else explore
         self._from: Callable | None = None

@@ -9,6 +9,7 @@ from typing import Any
 
 import torch
 
+from fwflock.compiling import compile_static
 from fwflock.mdp.env import FlockEnv
 from fwflock.nets import Actor, Critic
 from fwflock.train.cacer import Learner
@@ -46,6 +47,7 @@ class Group:
         # is divided by it first (once per change of sigma, not per step).
         self._sigma_unit = 1.0 / self.high if cfg.sigma_units == "absolute" else torch.ones_like(self.high)
         self.learning_starts = cfg.learning_starts
+        self._fused_step = self._build_fused_step() if cfg.compile else None
         self.obs = None
         self.device = dev
         self._sigma, self._sigma_t = math.nan, torch.tensor(math.nan)
@@ -83,18 +85,19 @@ class Group:
         noise = torch.stack([torch.randn(n, 2, generator=g, device=self.device) for g in self.gens])
         if sigma != self._sigma:
             self._sigma, self._sigma_t = sigma, sigma * self._sigma_unit  # [2]
-        a = self.learner.explore(obs.s_e, obs.s_o, obs.s_o_mask, noise, self._sigma_t, self.high)  # [P, N, 2]
-        res = self.env.step(a)
-        nxt = res.next_obs
-        self.replay.add(
-            res.acted, obs.s_e, obs.s_o, obs.s_o_mask, a, res.reward.total, nxt.s_e, nxt.s_o, nxt.s_o_mask
-        )  # Algorithm 1, line 14: every follower's tuple goes into the shared memory
-        acted = res.acted.to(torch.float64)
-        self.ep_reward += (res.reward.total.to(torch.float64) * acted).sum(1)
-        self.ep_steps += acted.sum(1)
-        self.ep_coll += (res.reward.collided.to(torch.float64) * acted).sum(1)
-        self.obs = res.obs
-        if not update or int(self.replay.size.min()) < self.learning_starts:
+        if self._fused_step is not None:
+            filled = self._act_and_store(noise, where)
+        else:
+            a = self.learner.explore(obs.s_e, obs.s_o, obs.s_o_mask, noise, self._sigma_t, self.high)  # [P, N, 2]
+            res = self.env.step(a)
+            nxt = res.next_obs
+            self.replay.add(
+                res.acted, obs.s_e, obs.s_o, obs.s_o_mask, a, res.reward.total, nxt.s_e, nxt.s_o, nxt.s_o_mask
+            )  # Algorithm 1, line 14: every follower's tuple goes into the shared memory
+            _add_episode_stats(self.ep_reward, self.ep_steps, self.ep_coll, res.acted, res.reward)
+            self.obs = res.obs
+            filled = int(self.replay.size.min())
+        if not update or filled < self.learning_starts:
             return False
         stats = self.learner.update_from(self.replay, self.replay.sample_indices(batch_size, self.gens))
         cl, al = stats.critic_loss.to(torch.float64), stats.actor_loss.to(torch.float64)
@@ -106,6 +109,48 @@ class Group:
         self.log_pos += stats.positive_fraction.to(torch.float64)
         self.log_updates += 1
         return True
+
+    def _act_and_store(self, noise: torch.Tensor, where: Callable[[], str]) -> int:
+        """Acting, the environment step, the replay write and the episode sums as one compiled call.
+
+        The same operations as the unfused branch of :meth:`step`, in the same order, with the
+        randomness drawn outside the graph in the same order from the same generators. Returns the
+        smallest replay fill over the runs.
+        """
+        obs, f = self.obs, self.env.flock
+        sp_l, eta = f.draw()
+        with torch.no_grad():
+            a, tr, flags = self._fused_step(
+                self.learner.flat_a.flat,
+                (obs.s_e, obs.s_o, obs.s_o_mask, noise, self._sigma_t, self.high),
+                (f.state, f.setpoint, f.active, sp_l, eta, f.t, f.join_step, f.leave_step),
+                (self.replay._store, self.replay.pos, self.replay.size),
+                (self.ep_reward, self.ep_steps, self.ep_coll),
+            )
+        finite, filled = flags.tolist()
+        if not finite:
+            bad = int((~torch.isfinite(a).all(-1) & f.active).any(-1).nonzero()[0])
+            raise TrainingError(f"non-finite action in run {run_name(self.embedding, self.seeds[bad])} at {where()}")
+        self.obs = self.env.commit(tr).obs
+        return filled
+
+    def _build_fused_step(self) -> Callable:
+        explore, transition, add = self.learner.explore_fn, self.env.transition_fn, self.replay.add_fn
+        dtype = self.env.flock.dtype
+
+        def fused_step(theta_a, acting, env, replay, stats):
+            s_e, s_o, mask, noise, sigma, high = acting
+            state, setpoint, active, sp_l, eta, t, join_step, leave_step = env
+            a = explore(theta_a, s_e, s_o, mask, noise, sigma, high)  # [P, N, 2]
+            finite = (torch.isfinite(a).all(-1) | ~active).all()  # inactive slots are ignored, as in check_actions
+            tr = transition(state, setpoint, a.to(dtype), active, sp_l, eta, t, join_step, leave_step)
+            nxt = tr.next_obs
+            store, pos, size = replay
+            add(store, pos, size, active, (s_e, s_o, mask, a, tr.reward.total, nxt.s_e, nxt.s_o, nxt.s_o_mask))
+            _add_episode_stats(*stats, active, tr.reward)
+            return a, tr, torch.stack((finite.long(), size.min()))
+
+        return compile_static(fused_step, fullgraph=True)
 
     def end_episode(self, episode: int) -> None:
         k = episode % self.win_reward.shape[1]
@@ -140,6 +185,14 @@ class Group:
         actor = self.learner.actor.member(i, self.templates[0])
         critic = self.learner.critic.member(i, self.templates[1])
         return _plain(actor.state_dict()), _plain(critic.state_dict())
+
+
+def _add_episode_stats(ep_reward, ep_steps, ep_coll, acted: torch.Tensor, reward) -> None:
+    """In place: add one step's reward, follower-steps and collisions of the followers that acted."""
+    w = acted.to(torch.float64)
+    ep_reward += (reward.total.to(torch.float64) * w).sum(1)
+    ep_steps += w.sum(1)
+    ep_coll += (reward.collided.to(torch.float64) * w).sum(1)
 
 
 def _plain(sd: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:

@@ -53,6 +53,8 @@ class ReplayBuffer:
         self.storage = self._store[:, :capacity]
         self.pos = torch.zeros(runs, dtype=torch.long, device=device)
         self.size = torch.zeros(runs, dtype=torch.long, device=device)
+        self.add_fn = _add
+        """The write as a pure function (in place on its tensor arguments), for a caller's own compiled step."""
         self._add = compile_static(_add) if compile else _add
 
     def add(
