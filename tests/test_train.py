@@ -289,3 +289,12 @@ def test_compiled_step_stops_on_a_non_finite_action():
     g.learner.flat_a.flat.fill_(math.nan)
     with pytest.raises(TrainingError, match=r"non-finite action in run semp__seed0 at here"):
         g.step(0.1, False, 32, lambda: "here")
+
+
+def test_fast_presets_change_only_the_update_schedule():
+    """`fast` and `scaled_fast` are `paper` and `scaled` with fewer, larger updates: the same samples per step."""
+    for fast, base in (("fast", "paper"), ("scaled_fast", "scaled")):
+        f, b = PRESETS[fast], PRESETS[base]
+        changed = {k.name for k in dataclasses.fields(f) if getattr(f, k.name) != getattr(b, k.name)}
+        assert changed == {"batch_size", "update_every", "learning_starts"}
+        assert f.batch_size / f.update_every == b.batch_size / b.update_every

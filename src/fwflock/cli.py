@@ -406,8 +406,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     train.add_argument(
         "--preset",
-        help="paper (default; Algorithm 1 as published), scaled (the same with rewards x 0.01: it learns), fast, "
-        "quick, smoke",
+        help="paper (default; Algorithm 1 as published), scaled (the same with rewards x 0.01: it learns), "
+        "fast (paper with batch 256 every 4 steps), scaled_fast (scaled with batch 256 every 4 steps), quick, smoke",
     )
     train.add_argument("--episodes", type=int, help="override the preset's number of episodes M")
     train.add_argument("--out", help="run folder (config, checkpoint, logs, weights)")

@@ -21,6 +21,9 @@ PRESETS: dict[str, TrainConfig] = {
     # The paper's protocol with rewards x 0.01 inside the learner (ours): with the raw rewards the
     # critic collapses to a constant (README, "Reward scale"). The setting that reproduces Table II here.
     "scaled": TrainConfig(reward_scale=0.01),
+    # `scaled` with `fast`'s schedule: a minibatch of 256 every 4 steps. The faster variant of the
+    # setting that learns; its Table II is in the README next to `scaled`'s.
+    "scaled_fast": TrainConfig(reward_scale=0.01, batch_size=256, update_every=4, learning_starts=256),
     # Minutes: a short run that learns visibly on a laptop (`fwflock reproduce --preset quick`, the
     # learning test). Algorithm 1 unchanged; ours are the constant exploration and a reward scale that
     # lets the critic reach the returns' scale quickly (see README, "Reward scale").
