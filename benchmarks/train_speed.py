@@ -2,7 +2,7 @@
 
 Usage:
     python benchmarks/train_speed.py [--embeddings semp cnnmp lstm sa] [--populations 1 4] [--steps 150]
-                                     [--ablation] [--breakdown] [--concurrent K]
+                                     [--ablation] [--fast] [--breakdown] [--concurrent K]
 
 For each embedding and population size P it measures, in this run and side by side:
 
@@ -17,16 +17,20 @@ For each embedding and population size P it measures, in this run and side by si
 
 ``--ablation`` adds two rows: ``engine, unfused step``, the engine with acting, the environment
 step and the replay write compiled as separate calls (as before they were fused into one), and
-``engine, all guards``, the engine with every Dynamo guard kept.
+``engine, all guards``, the engine with every Dynamo guard kept. ``--fast`` adds ``engine, fast
+schedule``: the engine on the ``fast`` and ``scaled_fast`` presets' schedule, one update of batch
+256 every 4 steps (a quarter of the updates, each on 4 times the samples).
 The variants are timed in turn within each repeat, so that a change in the machine's load affects
 them alike. ``--breakdown`` times each part of the engine's step at P = 1: the update, the
 fused acting-and-environment call and the minibatch indices.
 
 A step is one decision step of every run plus one update of every run, so updates/s per run is
-also steps/s. The projection multiplies the time per run-update by the paper's 1.8 M updates; the
-last lines project 4 embeddings x 3 seeds from the fastest engine row of each embedding, on one
-core and split over the machine's cores (independent processes, as ``fwflock reproduce --workers``
-runs them; that assumes the processes do not slow each other down, which ``--concurrent`` checks).
+also steps/s (on the fast schedule, an update every 4 steps, the columns count steps: its
+projection is the time of a run of 1.8 M steps, with 450,000 updates). The projection multiplies
+the time per run-update by the paper's 1.8 M updates; the last lines project 4 embeddings x 3
+seeds from the fastest engine row of each embedding, on one core and split over the machine's
+cores (independent processes, as ``fwflock reproduce --workers`` runs them; that assumes the
+processes do not slow each other down, which ``--concurrent`` checks).
 """
 
 from __future__ import annotations
@@ -55,7 +59,10 @@ VARIANTS = {
     "engine": "what `fwflock train --compile` runs",
     "engine, all guards": "the engine with every Dynamo guard (no fwflock.compiling filter)",
     "engine, unfused step": "the engine with acting, the environment step and the replay write as separate calls",
+    "engine, fast schedule": "the engine with one update of batch 256 every 4 steps (presets fast, scaled_fast)",
 }
+# (batch size, update every k steps) of each variant; the paper's is (64, 1).
+SCHEDULES = {"engine, fast schedule": (PRESETS["fast"].batch_size, PRESETS["fast"].update_every)}
 
 
 def _group(embedding: str, runs: int, variant: str) -> Group:
@@ -92,19 +99,20 @@ def _naive(learner: Learner) -> Learner:
     return learner
 
 
-def _steps(g: Group, steps: int) -> None:
-    """``steps`` decision steps in episodes of 60, as the trainer runs them."""
+def _steps(g: Group, steps: int, schedule: tuple[int, int] = (64, 1)) -> None:
+    """``steps`` decision steps in episodes of 60, as the trainer runs them, updating on ``schedule``."""
+    batch, every = schedule
     for k in range(steps):
         if k % 60 == 0:
             g.begin_episode()
-        g.step(0.1, True, 64)
+        g.step(0.1, k % every == 0, batch)
 
 
-def _warm_up(g: Group) -> None:
+def _warm_up(g: Group, schedule: tuple[int, int] = (64, 1)) -> None:
     """Fill the replay past learning_starts, then run every path of a step once (compiling it)."""
-    while int(g.replay.size.min()) < 64 + 8:
-        _steps(g, 60)
-    _steps(g, 65)
+    while int(g.replay.size.min()) < schedule[0] + 8:
+        _steps(g, 60, schedule)
+    _steps(g, 65, schedule)
 
 
 def measure_many(
@@ -119,13 +127,13 @@ def measure_many(
     for v in variants:
         t0 = time.perf_counter()
         groups[v] = _group(embedding, runs, v)
-        _warm_up(groups[v])
+        _warm_up(groups[v], SCHEDULES.get(v, (64, 1)))
         warm[v] = time.perf_counter() - t0
     out: dict[str, list[float]] = {v: [] for v in variants}
     for _ in range(repeats):
         for v, g in groups.items():
             t = time.perf_counter()
-            _steps(g, steps)
+            _steps(g, steps, SCHEDULES.get(v, (64, 1)))
             out[v].append((time.perf_counter() - t) / steps)
     return {v: (out[v], warm[v]) for v in variants}
 
@@ -228,6 +236,9 @@ def main(argv: list[str] | None = None) -> int:
         help="also time the engine with all of Dynamo's guards (no fwflock.compiling filter)",
     )
     p.add_argument(
+        "--fast", action="store_true", help="also time the engine on the fast presets' schedule (256 every 4 steps)"
+    )
+    p.add_argument(
         "--breakdown", action="store_true", help="also time each part of the engine's step at P = 1, per embedding"
     )
     p.add_argument(
@@ -258,6 +269,7 @@ def main(argv: list[str] | None = None) -> int:
             f" {PAPER_UPDATES * floor / 3600:.2f} h per paper run"
         )
     variants = ["eager", "engine"] + (["engine, unfused step", "engine, all guards"] if args.ablation else [])
+    variants += ["engine, fast schedule"] if args.fast else []
     print("\n".join(f"# {v}: {VARIANTS[v]}" for v in variants) + "\n")
     cols = ["embedding", "P", "engine", "ms/step", "ms per run-update", "updates/s per run", "vs eager"]
     cols += ["paper run (1.8 M)", "warm-up s"]
