@@ -2,11 +2,16 @@
 
 import csv
 import json
+import signal
+import subprocess
+import sys
+import time
 
 import pytest
 
 from fwflock.cli import main
 from fwflock.reproduce import PAPER_TABLE2, reproduce
+from fwflock.train.checkpoint import load_checkpoint
 
 REPORT = ("table2.md", "table2.csv", "fig4_learning_curves.png", "fig6_boxplots.png", "fig5_squad.png")
 
@@ -62,3 +67,26 @@ def test_reproduce_rejects_unknown_preset_and_embedding(tmp_path):
     assert main(["reproduce", "--preset", "huge", "--out", str(tmp_path)]) == 2
     assert main(["reproduce", "--preset", "micro", "--embedding", "gru", "--out", str(tmp_path)]) == 2
     assert main(["reproduce", "--preset", "micro", "--episodes", "0", "--out", str(tmp_path)]) == 2
+
+
+def test_sigterm_stops_the_whole_reproduction(tmp_path):
+    """SIGTERM to `fwflock reproduce`: running runs checkpoint, queued runs never start; one line, exit 130."""
+    out = tmp_path / "rep"
+    seeds = ["0", "1", "2", "3"]
+    cmd = [sys.executable, "-m", "fwflock.cli", "reproduce", "--preset", "micro", "--episodes", "1000000"]
+    cmd += ["--embedding", "semp", "--seeds", *seeds, "--workers", "2", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    running = [out / "train" / f"semp-seed{s}" for s in seeds[:2]]
+    deadline = time.monotonic() + 120
+    while not all((d / f"semp__seed{s}" / "metrics.csv").exists() for d, s in zip(running, seeds)):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert err.strip().splitlines()[-1].startswith("fwflock: reproduce stopped (")
+    for d in running:
+        assert 0 < load_checkpoint(d / "checkpoint.safetensors")["meta"]["episode"] < 1_000_000
+    assert not (out / "train" / "semp-seed2").exists() and not (out / "train" / "semp-seed3").exists()
+    assert not (out / "train" / ".stop").exists()

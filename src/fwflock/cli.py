@@ -251,17 +251,25 @@ def _cmd_squad(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from fwflock.reproduce import reproduce
+    from fwflock.reproduce import StoppedError, reproduce
 
-    files = reproduce(
-        args.out,
-        args.preset,
-        tuple(args.embedding),
-        tuple(args.seeds) if args.seeds is not None else None,
-        args.workers,
-        args.ray,
-        episodes=args.episodes,
-    )
+    try:
+        files = reproduce(
+            args.out,
+            args.preset,
+            tuple(args.embedding),
+            tuple(args.seeds) if args.seeds is not None else None,
+            args.workers,
+            args.ray,
+            episodes=args.episodes,
+        )
+    except StoppedError as e:
+        print(
+            f"fwflock: reproduce stopped ({e}); finished runs are kept and the others resume from their checkpoints:"
+            " run the same command again",
+            file=sys.stderr,
+        )
+        return 130
     print((Path(args.out) / "report" / "table2.md").read_text())
     for name, path in files.items():
         print(f"{name}: {path}")

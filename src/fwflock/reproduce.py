@@ -6,15 +6,23 @@ flocks as every other method. Jobs run on a local process pool, or on a Ray clus
 ``ray_address``. The rule-based reference controller is evaluated alongside. The report folder then
 holds Table II (markdown and CSV, with the paper's numbers next to ours), the learning curves (Fig. 4),
 box plots of reward and collision rate (Fig. 6), and the dynamic-squad figure (Fig. 5).
+
+A reproduction on the process pool stops as a whole: on Ctrl-C, on SIGTERM or when a job fails, the
+queued jobs do not start and the running ones checkpoint at the end of their episode; then
+:class:`StoppedError` is raised, and the same call resumes.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
 import math
+import os
+import signal
 import statistics
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -24,6 +32,11 @@ from typing import Any
 from fwflock.config import ConfigError, NetConfig, RewardConfig, ScenarioConfig, SimConfig, TrainConfig
 
 EMBEDDING_ORDER = ("lstm", "sa", "cnnmp", "semp")  # the paper's row order
+
+
+class StoppedError(Exception):
+    """A reproduction stopped before every run finished; finished runs are kept, the others resume."""
+
 
 # Table II of the paper: (reward mean, reward var, collision-rate mean %, collision-rate var) per n.
 PAPER_TABLE2: dict[str, dict[int, tuple[float, float, float, float]]] = {
@@ -77,10 +90,12 @@ def _job(spec: dict[str, Any]) -> dict[str, Any]:
     from fwflock.train.settings import Settings, run_name
     from fwflock.train.trainer import CHECKPOINT, Trainer
 
+    out = Path(spec["out"])
+    if "stop" in spec and Path(spec["stop"]).exists():  # the reproduction stopped while this job was queued
+        raise StoppedError(f"{out.name} not started")
     torch.set_num_threads(1)
     torch.use_deterministic_algorithms(True, warn_only=True)
     st = Settings.from_json(spec["settings"])
-    out = Path(spec["out"])
     t0 = time.perf_counter()
     if (out / CHECKPOINT).exists():
         trainer = Trainer.resume(out, progress=False, episodes=st.train.episodes)
@@ -88,10 +103,8 @@ def _job(spec: dict[str, Any]) -> dict[str, Any]:
         if out.exists() and (out / "config.json").exists():  # created but killed before a checkpoint
             (out / "config.json").unlink()
         trainer = Trainer.create(st, out, progress=False)
-    if trainer.episode < st.train.episodes:
-        status = trainer.train()
-        if status != "done":
-            raise RuntimeError(f"run {out} was interrupted at episode {trainer.episode}")
+    if trainer.episode < st.train.episodes and trainer.train() != "done":
+        raise StoppedError(f"{out.name} stopped at episode {trainer.episode}")
     emb, seed = st.embeddings[0], st.seeds[0]
     pol = load_policy(out / run_name(emb, seed))
     evals = _episode_metrics(
@@ -139,15 +152,65 @@ def _run_jobs(specs: list[dict[str, Any]], workers: int, ray_address: str | None
             out.append(_job(s))
             log(f"done: {Path(s['out']).name}")
         return out
+    return _run_pool(specs, workers, log)
+
+
+def _note_pid(pids) -> None:
+    """Pool initializer: tell the parent this worker's pid, so that a stop can reach it.
+
+    Outside training a worker ignores SIGINT and SIGTERM: an evaluation finishes, and the next job
+    sees the stop file. While it trains, the trainer turns either signal into a checkpoint. (A
+    worker that died of the signal would break the pool, which then kills the others.)
+    """
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_IGN)
+    pids.put(os.getpid())
+
+
+def _raise_stopped(signum, frame) -> None:
+    raise StoppedError(f"received {signal.Signals(signum).name}")
+
+
+def _run_pool(specs: list[dict[str, Any]], workers: int, log) -> list[dict[str, Any]]:
+    """The jobs on ``workers`` local processes; on a signal or a failed job, all of them stop.
+
+    ``ProcessPoolExecutor`` alone would run every queued job before it passed the error on. Here
+    the queued jobs are cancelled; those already handed to a worker see the stop file and return
+    at once; the running ones get SIGTERM, which the trainer turns into a checkpoint at the end of
+    the episode. The parent waits for them, then raises.
+    """
     import multiprocessing as mp
 
-    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-        futures = [pool.submit(_job, s) for s in specs]
-        out = []
-        for s, f in zip(specs, futures):
-            out.append(f.result())
-            log(f"done: {Path(s['out']).name}")
+    ctx = mp.get_context("spawn")
+    pids = ctx.SimpleQueue()
+    stop = Path(specs[0]["out"]).parent / ".stop"
+    stop.parent.mkdir(parents=True, exist_ok=True)
+    stop.unlink(missing_ok=True)
+    main = threading.current_thread() is threading.main_thread()  # only there can signals be caught
+    old = {s: signal.signal(s, _raise_stopped) for s in (signal.SIGINT, signal.SIGTERM)} if main else {}
+    try:
+        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_note_pid, initargs=(pids,)) as pool:
+            futures = [pool.submit(_job, {**s, "stop": str(stop)}) for s in specs]
+            out = []
+            try:
+                for s, f in zip(specs, futures):
+                    out.append(f.result())
+                    log(f"done: {Path(s['out']).name}")
+            except BaseException:
+                for s in old:  # a second signal must not cut the wait for the checkpoints short
+                    signal.signal(s, signal.SIG_IGN)
+                stop.touch()
+                for f in futures:  # those still in the executor's queue; the ones already handed on see `stop`
+                    f.cancel()
+                while not pids.empty():
+                    with contextlib.suppress(ProcessLookupError):
+                        os.kill(pids.get(), signal.SIGTERM)
+                raise  # leaving the `with` waits for the running jobs' checkpoints
         return out
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        stop.unlink(missing_ok=True)
 
 
 def reproduce(
