@@ -14,12 +14,10 @@ queued jobs do not start and the running ones checkpoint at the end of their epi
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import dataclasses
 import json
 import math
-import os
 import signal
 import statistics
 import threading
@@ -91,7 +89,12 @@ def _job(spec: dict[str, Any]) -> dict[str, Any]:
     from fwflock.train.trainer import CHECKPOINT, Trainer
 
     out = Path(spec["out"])
-    if "stop" in spec and Path(spec["stop"]).exists():  # the reproduction stopped while this job was queued
+    stop = Path(spec["stop"]) if "stop" in spec else None
+
+    def stopped() -> bool:
+        return stop is not None and stop.exists()
+
+    if stopped():  # the reproduction stopped while this job was queued
         raise StoppedError(f"{out.name} not started")
     torch.set_num_threads(1)
     torch.use_deterministic_algorithms(True, warn_only=True)
@@ -103,7 +106,7 @@ def _job(spec: dict[str, Any]) -> dict[str, Any]:
         if out.exists() and (out / "config.json").exists():  # created but killed before a checkpoint
             (out / "config.json").unlink()
         trainer = Trainer.create(st, out, progress=False)
-    if trainer.episode < st.train.episodes and trainer.train() != "done":
+    if trainer.episode < st.train.episodes and trainer.train(stopped) != "done":
         raise StoppedError(f"{out.name} stopped at episode {trainer.episode}")
     emb, seed = st.embeddings[0], st.seeds[0]
     pol = load_policy(out / run_name(emb, seed))
@@ -155,16 +158,14 @@ def _run_jobs(specs: list[dict[str, Any]], workers: int, ray_address: str | None
     return _run_pool(specs, workers, log)
 
 
-def _note_pid(pids) -> None:
-    """Pool initializer: tell the parent this worker's pid, so that a stop can reach it.
+def _ignore_signals() -> None:
+    """Pool initializer: a worker leaves Ctrl-C and SIGTERM to the parent, which stops it through the stop file.
 
-    Outside training a worker ignores SIGINT and SIGTERM: an evaluation finishes, and the next job
-    sees the stop file. While it trains, the trainer turns either signal into a checkpoint. (A
-    worker that died of the signal would break the pool, which then kills the others.)
+    The trainer catches both while it trains; a worker killed by one would break the pool, which
+    then kills the others.
     """
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, signal.SIG_IGN)
-    pids.put(os.getpid())
 
 
 def _raise_stopped(signum, frame) -> None:
@@ -175,21 +176,19 @@ def _run_pool(specs: list[dict[str, Any]], workers: int, log) -> list[dict[str, 
     """The jobs on ``workers`` local processes; on a signal or a failed job, all of them stop.
 
     ``ProcessPoolExecutor`` alone would run every queued job before it passed the error on. Here
-    the queued jobs are cancelled; those already handed to a worker see the stop file and return
-    at once; the running ones get SIGTERM, which the trainer turns into a checkpoint at the end of
-    the episode. The parent waits for them, then raises.
+    the parent writes a stop file and cancels the queued jobs: those already handed to a worker see
+    the file and return at once, and the running ones see it at the end of their episode, save a
+    checkpoint and return. The parent waits for them, then raises.
     """
     import multiprocessing as mp
 
-    ctx = mp.get_context("spawn")
-    pids = ctx.SimpleQueue()
     stop = Path(specs[0]["out"]).parent / ".stop"
     stop.parent.mkdir(parents=True, exist_ok=True)
     stop.unlink(missing_ok=True)
     main = threading.current_thread() is threading.main_thread()  # only there can signals be caught
     old = {s: signal.signal(s, _raise_stopped) for s in (signal.SIGINT, signal.SIGTERM)} if main else {}
     try:
-        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_note_pid, initargs=(pids,)) as pool:
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_ignore_signals) as pool:
             futures = [pool.submit(_job, {**s, "stop": str(stop)}) for s in specs]
             out = []
             try:
@@ -202,9 +201,6 @@ def _run_pool(specs: list[dict[str, Any]], workers: int, log) -> list[dict[str, 
                 stop.touch()
                 for f in futures:  # those still in the executor's queue; the ones already handed on see `stop`
                     f.cancel()
-                while not pids.empty():
-                    with contextlib.suppress(ProcessLookupError):
-                        os.kill(pids.get(), signal.SIGTERM)
                 raise  # leaving the `with` waits for the running jobs' checkpoints
         return out
     finally:

@@ -20,6 +20,7 @@ import json
 import math
 import signal
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
@@ -136,8 +137,12 @@ class Trainer:
     def _on_signal(self, signum, frame) -> None:
         self._stop = True
 
-    def train(self) -> str:
-        """Train to ``episodes``; returns 'done' or 'interrupted' (a checkpoint is saved either way)."""
+    def train(self, stop: Callable[[], bool] | None = None) -> str:
+        """Train to ``episodes``; returns 'done' or 'interrupted' (a checkpoint is saved either way).
+
+        Ctrl-C and SIGTERM interrupt at the end of the episode, and so does ``stop()`` returning True
+        there (how ``fwflock reproduce`` stops its workers).
+        """
         cfg = self.st.train
         loggers = {
             (g.embedding, s): RunLogger(self.out / run_name(g.embedding, s), self.episode, self.st.to_json())
@@ -179,7 +184,7 @@ class Trainer:
                     self._log(loggers, sigma, eps)
                 if self.episode % cfg.checkpoint_every == 0 or self.episode == cfg.episodes:
                     self.save()
-                if self._stop:
+                if self._stop or (stop is not None and stop()):
                     self.save()
                     status = "interrupted"
                     break
