@@ -61,7 +61,8 @@ VARIANTS = {
     "engine, unfused step": "the engine with acting, the environment step and the replay write as separate calls",
     "engine, fast schedule": "the engine with one update of batch 256 every 4 steps (presets fast, scaled_fast)",
 }
-# (batch size, update every k steps) of each variant; the paper's is (64, 1).
+# (batch size, update every k steps) of each variant: the paper's, except where listed.
+PAPER_SCHEDULE = (PRESETS["paper"].batch_size, PRESETS["paper"].update_every)
 SCHEDULES = {"engine, fast schedule": (PRESETS["fast"].batch_size, PRESETS["fast"].update_every)}
 
 
@@ -99,7 +100,7 @@ def _naive(learner: Learner) -> Learner:
     return learner
 
 
-def _steps(g: Group, steps: int, schedule: tuple[int, int] = (64, 1)) -> None:
+def _steps(g: Group, steps: int, schedule: tuple[int, int] = PAPER_SCHEDULE) -> None:
     """``steps`` decision steps in episodes of 60, as the trainer runs them, updating on ``schedule``."""
     batch, every = schedule
     for k in range(steps):
@@ -108,7 +109,7 @@ def _steps(g: Group, steps: int, schedule: tuple[int, int] = (64, 1)) -> None:
         g.step(0.1, k % every == 0, batch)
 
 
-def _warm_up(g: Group, schedule: tuple[int, int] = (64, 1)) -> None:
+def _warm_up(g: Group, schedule: tuple[int, int] = PAPER_SCHEDULE) -> None:
     """Fill the replay past learning_starts, then run every path of a step once (compiling it)."""
     while int(g.replay.size.min()) < schedule[0] + 8:
         _steps(g, 60, schedule)
@@ -127,13 +128,13 @@ def measure_many(
     for v in variants:
         t0 = time.perf_counter()
         groups[v] = _group(embedding, runs, v)
-        _warm_up(groups[v], SCHEDULES.get(v, (64, 1)))
+        _warm_up(groups[v], SCHEDULES.get(v, PAPER_SCHEDULE))
         warm[v] = time.perf_counter() - t0
     out: dict[str, list[float]] = {v: [] for v in variants}
     for _ in range(repeats):
         for v, g in groups.items():
             t = time.perf_counter()
-            _steps(g, steps, SCHEDULES.get(v, (64, 1)))
+            _steps(g, steps, SCHEDULES.get(v, PAPER_SCHEDULE))
             out[v].append((time.perf_counter() - t) / steps)
     return {v: (out[v], warm[v]) for v in variants}
 
