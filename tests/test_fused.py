@@ -156,3 +156,36 @@ def test_compiled_fused_engine_matches_reference():
     _close(ref, fus)
     batch = _batch(p=2, b=5)
     torch.testing.assert_close(fus.act(batch.s_e, batch.s_o, batch.mask), ref.act(batch.s_e, batch.s_o, batch.mask))
+
+
+@pytest.mark.parametrize("near_penalty", [0.0, 50.0])
+def test_compiled_act_and_store_matches_the_eager_step(near_penalty):
+    """The compiled acting/environment/replay step stores exactly what the eager Group.step stores:
+    the same s, a, shaped reward and s' (with the leader's coming setpoints in s'), for a mixed leader."""
+    import dataclasses
+
+    from fwflock.config import NetConfig, RewardConfig, ScenarioConfig, SimConfig
+    from fwflock.train.group import Group
+    from fwflock.train.settings import PRESETS, Settings
+
+    groups = []
+    for compile in (False, True):
+        train = dataclasses.replace(PRESETS["smoke"], compile=compile, near_penalty=near_penalty, near_distance=30.0)
+        sc = ScenarioConfig(leader="mixture", max_followers=6)
+        st = Settings(["semp"], [0, 1], "smoke", train, SimConfig(), sc, RewardConfig(), NetConfig())
+        groups.append(Group("semp", [0, 1], st))
+    for g in groups:
+        g.begin_episode()
+    for _ in range(8):
+        for g in groups:
+            g.step(0.3, update=False, batch_size=32)
+    eager, fused = groups
+    assert int(eager.replay.size.min()) > 0
+    torch.testing.assert_close(fused.replay._store, eager.replay._store, rtol=1e-5, atol=1e-4)
+    torch.testing.assert_close(fused.ep_reward, eager.ep_reward, rtol=1e-5, atol=1e-3)
+    torch.testing.assert_close(fused.obs.s_e, eager.obs.s_e, rtol=1e-5, atol=1e-4)
+    # s' shows the leader command of the step to come.
+    f = eager.env.flock
+    torch.testing.assert_close(
+        eager.obs.s_e[..., 5][f.active], f.leader_command[:, None, 0].expand_as(f.active)[f.active]
+    )

@@ -298,3 +298,17 @@ def test_fast_presets_change_only_the_update_schedule():
         changed = {k.name for k in dataclasses.fields(f) if getattr(f, k.name) != getattr(b, k.name)}
         assert changed == {"batch_size", "update_every", "learning_starts"}
         assert f.batch_size / f.update_every == b.batch_size / b.update_every
+
+
+def test_near_penalty_is_added_inside_the_learner_only():
+    from fwflock.mdp.reward import Reward
+    from fwflock.train.group import learner_reward
+
+    total = torch.tensor([[-10.0, -20.0, 0.0]])
+    gap = torch.tensor([[1.0, 10.0, math.inf]])  # inf: no other follower
+    r = Reward(total, total, torch.zeros_like(total), torch.zeros_like(total), gap, gap < 2)
+    torch.testing.assert_close(learner_reward(r, 100.0, 5.0), torch.tensor([[-10.0 - 80.0, -20.0, 0.0]]))
+    assert learner_reward(r, 0.0, 5.0) is total  # off: eq. (8) unchanged
+    assert PRESETS["paper"].near_penalty == 0.0 and PRESETS["robust"].near_penalty == 0.0
+    with pytest.raises(ConfigError, match="near_penalty"):
+        TrainConfig(near_penalty=-1.0)

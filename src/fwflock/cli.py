@@ -95,6 +95,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     from fwflock.config import NetConfig, TrainConfig
     from fwflock.train.checkpoint import CheckpointError
+    from fwflock.train.settings import PRESET_ENV
     from fwflock.train.trainer import PRESETS, Settings, Trainer, TrainingError
 
     if args.device.startswith("cuda") and not torch.cuda.is_available():
@@ -140,7 +141,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             if args.compile:
                 t_over["compile"] = True
             train = dataclasses.replace(PRESETS[args.preset], **t_over)
-            sim, scenario, reward = split_overrides(e_over)
+            sim, scenario, reward = split_overrides({**PRESET_ENV.get(args.preset, {}), **e_over})
             settings = Settings(
                 embeddings=list(args.embedding),
                 seeds=list(args.seeds),
@@ -205,21 +206,96 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         if val < 1:
             raise ConfigError(f"{flag} must be >= 1 (got {val})")
     torch.set_num_threads(args.threads)
+    leaders = _leaders(args.leader)
+    path = _writable(args.json, "--json") if args.json else None
     ctrl, sim, reward, what = _policy_source(args)
-    rows = evaluate_table(ctrl, args.followers, args.episodes, args.steps, args.seed, sim, reward)
+    rows = evaluate_table(ctrl, args.followers, args.episodes, args.steps, args.seed, sim, reward, leaders)
     print(f"# {what}; seed {args.seed}; deterministic actions; mean ± std over episodes")
     print(format_table(rows))
-    if args.json:
+    if path is not None:
         doc = {
             "checkpoint": str(args.checkpoint) if args.checkpoint else None,
             "controller": args.controller or "policy",
             "seed": args.seed,
             "results": rows,
         }
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(doc, indent=2))
         print(f"json: {path}")
+    return 0
+
+
+def _leaders(names: list[str]) -> tuple[str, ...]:
+    """``--leader`` names, with ``suite`` expanded to the leader suite; unknown names exit 2."""
+    from fwflock.sim.leaders import LEADER_SUITE, LEADERS
+
+    out: list[str] = []
+    for name in names:
+        for n in LEADER_SUITE if name == "suite" else (name,):
+            LEADERS.lookup(n, "--leader")
+            if n not in out:
+                out.append(n)
+    return tuple(out)
+
+
+def _writable(path_str: str, flag: str) -> Path:
+    """An output file path that can be written (checked now, before any work); else one line, exit 2."""
+    path = Path(path_str)
+    existed = path.exists()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a"):
+            pass
+    except OSError as e:
+        raise ConfigError(f"{flag} {path} cannot be written ({e.strerror or e})") from e
+    if not existed:
+        path.unlink()
+    return path
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    import torch
+
+    from fwflock.config import RewardConfig, SimConfig
+    from fwflock.eval.evaluate import as_controller, evaluate_table, format_comparison
+    from fwflock.eval.policy import SHIPPED, load_policy
+    from fwflock.eval.rule import rule_controller
+
+    if not args.followers or min(args.followers) < 1:
+        raise ConfigError(f"--followers must be integers >= 1 (got {args.followers})")
+    for flag, val in (("--episodes", args.episodes), ("--steps", args.steps)):
+        if val < 1:
+            raise ConfigError(f"{flag} must be >= 1 (got {val})")
+    torch.set_num_threads(args.threads)
+    leaders = _leaders(args.leader)
+    path = _writable(args.json, "--json") if args.json else None
+    names = args.checkpoint or ["rule", *sorted(p.stem for p in SHIPPED.glob("*.safetensors"))]
+    sources = {}
+    for name in names:  # load every policy first, so that a bad one fails before any work
+        if name == "rule":
+            sources[name] = (rule_controller(SimConfig(), RewardConfig()), SimConfig(), RewardConfig())
+        else:
+            pol = load_policy(name)
+            sources[name] = (as_controller(pol.actor), pol.sim, pol.reward)
+    results = {}
+    for name, (ctrl, sim, reward) in sources.items():
+        print(f"evaluating {name} ...", file=sys.stderr)
+        results[name] = evaluate_table(ctrl, args.followers, args.episodes, args.steps, args.seed, sim, reward, leaders)
+    print(
+        f"# {args.episodes} flocks per (leader, n), {args.steps} steps, seed {args.seed}; deterministic actions; "
+        "means over flocks"
+    )
+    for title, metric, digits in (
+        ("reward per follower-step, eq. (9)", "reward", 2),
+        ("collision rate [%]", "collision_rate", 3),
+        ("mean rho [m]", "mean_rho", 1),
+        ("fraction of follower-steps in [d1, d2] (information)", "annulus_fraction", 2),
+    ):
+        print(f"\n## {title}\n")
+        print(format_comparison(results, metric, digits))
+    if path is not None:
+        doc = {"seed": args.seed, "episodes": args.episodes, "steps": args.steps, "results": results}
+        path.write_text(json.dumps(doc, indent=2))
+        print(f"\njson: {path}")
     return 0
 
 
@@ -431,9 +507,30 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--episodes", type=int, default=200, help="flocks per n")
     ev.add_argument("--steps", type=int, default=180, help="steps per episode")
     ev.add_argument("--seed", type=int, default=0, help="seed of the test flocks (the same for every method)")
+    ev.add_argument(
+        "--leader",
+        nargs="+",
+        default=["random"],
+        help="leader(s): random (the paper's), path, mixture, a suite path, or 'suite' for all of "
+        "random straight_speed gentle s_turns racetrack orbit jsbsim",
+    )
     ev.add_argument("--json", help="write the results here")
     ev.add_argument("--threads", type=int, default=1, help="torch threads")
     ev.set_defaults(func=_cmd_evaluate)
+    cp = sub.add_parser(
+        "compare", help="the rule controller and policies side by side behind each leader (default: suite)"
+    )
+    cp.add_argument(
+        "--checkpoint", nargs="+", help="policies to compare; 'rule' is the rule controller (default: rule + shipped)"
+    )
+    cp.add_argument("--leader", nargs="+", default=["suite"], help="leader(s), or 'suite' (default)")
+    cp.add_argument("--followers", type=int, nargs="+", default=[6], help="squad sizes n")
+    cp.add_argument("--episodes", type=int, default=50, help="flocks per (leader, n)")
+    cp.add_argument("--steps", type=int, default=180, help="steps per episode")
+    cp.add_argument("--seed", type=int, default=0, help="seed of the test flocks (the same for every policy)")
+    cp.add_argument("--json", help="write every metric here")
+    cp.add_argument("--threads", type=int, default=1, help="torch threads")
+    cp.set_defaults(func=_cmd_compare)
     sq = sub.add_parser("squad", help="the dynamic-squad test (Fig. 5): 4 followers, 4 more join at step 100")
     _add_source(sq)
     sq.add_argument("--out", default="runs/squad", help="output folder")

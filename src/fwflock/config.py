@@ -15,6 +15,7 @@ from typing import Any
 
 ROLL_MODELS = ("first_order", "second_order")
 DTYPES = ("float32", "float64")
+LEADER_SETPOINT_OBS = ("coming", "flown")
 
 
 class ConfigError(ValueError):
@@ -70,6 +71,13 @@ class SimConfig:
     """Clip actions into the action box before eqs. (4)-(5); if False, out-of-box actions raise."""
     dtype: str = "float32"
     """Floating-point type of every simulator tensor: 'float32' or 'float64'."""
+    leader_setpoint_obs: str = "coming"
+    """Which leader setpoints (phi_d^l, v_d^l) the followers see as s_6^e and s_9^e (eq. 2).
+    ``coming`` (default, the paper's): the setpoints the leader is about to fly, chosen and broadcast
+    before the followers decide (Sec. IV-C: the leader "selected its roll-angle setpoint ... then
+    broadcasted its state"), a preview of its next turn. ``flown``: the setpoints it flew during the
+    step just ended, which after the roll lag settles carry almost nothing beyond phi_l and v_l.
+    Policy files saved before this field existed were trained with ``flown`` and load with it."""
 
     def __post_init__(self) -> None:
         c = "SimConfig"
@@ -82,6 +90,13 @@ class SimConfig:
         _check(isinstance(self.substeps, int) and self.substeps >= 1, c, "substeps", "an integer >= 1", self.substeps)
         _check(self.roll_model in ROLL_MODELS, c, "roll_model", f"one of {ROLL_MODELS}", self.roll_model)
         _check(self.dtype in DTYPES, c, "dtype", f"one of {DTYPES}", self.dtype)
+        _check(
+            self.leader_setpoint_obs in LEADER_SETPOINT_OBS,
+            c,
+            "leader_setpoint_obs",
+            f"one of {LEADER_SETPOINT_OBS}",
+            self.leader_setpoint_obs,
+        )
         _check(_finite(self.v_min) and self.v_min > 0, c, "v_min", "a finite number > 0", self.v_min)
         _check(_finite(self.v_max) and self.v_max > self.v_min, c, "v_max", f"> v_min={self.v_min}", self.v_max)
         _check(self.roll_bound < math.pi / 2, c, "roll_bound", "< pi/2", self.roll_bound)
@@ -101,7 +116,29 @@ class ScenarioConfig:
     max_steps: int = 60
     """Decision steps per episode N_s (60 in training, 180 in the paper's tests). Sec. IV-A."""
     leader: str = "random"
-    """Leader model, a key of ``fwflock.sim.LEADERS``; 'random' draws uniform actions as in the paper."""
+    """Leader model, a key of ``fwflock.sim.LEADERS``: 'random' draws uniform actions as in the paper
+    (Sec. IV-B); 'path' flies random pre-planned paths (the ``path_*`` fields); 'mixture' picks one
+    of ``leader_mixture`` per episode; the leader suite's named paths are listed in ``LEADER_SUITE``."""
+    leader_mixture: tuple[tuple[str, float], ...] = (("random", 0.5), ("path", 0.5))
+    """For ``leader='mixture'``: (leader name, weight) pairs; each episode's leader is drawn with
+    probability weight / sum of weights. Also accepts a dict {name: weight}. Ours."""
+    path_min_bank: float = math.radians(5.0)
+    """For ``leader='path'``: smallest roll setpoint of a turning segment [rad]. Ours."""
+    path_max_bank: float = math.radians(25.0)
+    """Largest roll setpoint of a turning segment [rad], at most r_bd (SimConfig.roll_bound). Ours."""
+    path_segment_min: int = 10
+    """Shortest segment of constant roll setpoint [decision steps]. Ours."""
+    path_segment_max: int = 40
+    """Longest segment of constant roll setpoint [decision steps]. Ours."""
+    path_straight_prob: float = 0.3
+    """Probability that a segment is a straight leg (roll setpoint 0). Ours."""
+    path_speed_change_prob: float = 0.5
+    """Probability that a segment starts with a new airspeed setpoint, uniform in [path_speed_min,
+    path_speed_max]; otherwise it keeps the previous one. Ours."""
+    path_speed_min: float = 12.0
+    """Lowest airspeed setpoint of a path [m/s], at least v_min. Ours."""
+    path_speed_max: float = 18.0
+    """Highest airspeed setpoint of a path [m/s], at most v_max. Ours."""
     init_radius_min: float = 100.0
     """Followers start at a distance from the leader drawn uniformly from [min, max] [m]. Ours."""
     init_radius_max: float = 150.0
@@ -137,6 +174,67 @@ class ScenarioConfig:
             isinstance(self.max_steps, int) and self.max_steps >= 1, c, "max_steps", "an integer >= 1", self.max_steps
         )
         _check(isinstance(self.leader, str) and self.leader != "", c, "leader", "a leader name", self.leader)
+        mix = self.leader_mixture
+        if isinstance(mix, dict):
+            mix = tuple(mix.items())
+        ok = isinstance(mix, (tuple, list)) and len(mix) > 0
+        ok = ok and all(isinstance(p, (tuple, list)) and len(p) == 2 and isinstance(p[0], str) for p in mix)
+        _check(ok, c, "leader_mixture", "a non-empty list of (leader name, weight) pairs", self.leader_mixture)
+        mix = tuple((str(k), v) for k, v in mix)
+        weights = [w for _, w in mix]
+        _check(
+            all(_finite(w) and w >= 0 for w in weights) and sum(weights) > 0,
+            c,
+            "leader_mixture",
+            "weights that are finite, >= 0 and not all zero",
+            self.leader_mixture,
+        )
+        object.__setattr__(self, "leader_mixture", tuple((k, float(w)) for k, w in mix))
+        _check(
+            _finite(self.path_min_bank) and 0 <= self.path_min_bank <= self.path_max_bank,
+            c,
+            "path_min_bank",
+            f"in [0, path_max_bank={self.path_max_bank:.4f}] rad",
+            self.path_min_bank,
+        )
+        _check(
+            _finite(self.path_max_bank) and 0 < self.path_max_bank < math.pi / 2,
+            c,
+            "path_max_bank",
+            "in (0, pi/2) rad (and at most r_bd)",
+            self.path_max_bank,
+        )
+        _check(
+            isinstance(self.path_segment_min, int) and self.path_segment_min >= 1,
+            c,
+            "path_segment_min",
+            "an integer >= 1 (decision steps)",
+            self.path_segment_min,
+        )
+        _check(
+            isinstance(self.path_segment_max, int) and self.path_segment_max >= self.path_segment_min,
+            c,
+            "path_segment_max",
+            f"an integer >= path_segment_min={self.path_segment_min}",
+            self.path_segment_max,
+        )
+        for name in ("path_straight_prob", "path_speed_change_prob"):
+            v = getattr(self, name)
+            _check(_finite(v) and 0 <= v <= 1, c, name, "in [0, 1]", v)
+        _check(
+            _finite(self.path_speed_min) and self.path_speed_min > 0,
+            c,
+            "path_speed_min",
+            "a finite number > 0 (and at least v_min)",
+            self.path_speed_min,
+        )
+        _check(
+            _finite(self.path_speed_max) and self.path_speed_max >= self.path_speed_min,
+            c,
+            "path_speed_max",
+            f">= path_speed_min={self.path_speed_min} (and at most v_max)",
+            self.path_speed_max,
+        )
         _check(
             _finite(self.init_radius_min) and self.init_radius_min >= 0,
             c,
@@ -415,6 +513,15 @@ class TrainConfig:
     """Rewards are multiplied by this inside the learner (1 = the paper). Ours, an option: the
     positive-TD set is the same for a critic of matching scale, but with returns of order
     r / (1 - gamma) ~ -1000 a critic at lr 1e-4 needs many updates just to reach that scale."""
+    near_penalty: float = 0.0
+    """Optional penalty added to eq. (8) inside the learner, ours: ``-near_penalty * max(0, 1 -
+    min_gap / near_distance)``, where min_gap is the distance to the nearest other follower, so a
+    pair at contact costs near_penalty (in eq. (8)'s units, before ``reward_scale``) and one at
+    ``near_distance`` nothing. Eq. (7)'s penalty grows by only m = 2 per metre all the way from d1
+    = 40 m to 0, so it barely tells a 10 m pass from a collision. 0 (the paper): off. Logged and
+    evaluated rewards are always eq. (8) alone."""
+    near_distance: float = 5.0
+    """Range of the ``near_penalty`` [m]."""
     learning_starts: int = 64
     """Transitions in the replay memory before the first update (ours; >= batch_size)."""
     window: int = 100
@@ -423,6 +530,9 @@ class TrainConfig:
     """Episodes between log rows (TensorBoard and CSV)."""
     checkpoint_every: int = 500
     """Episodes between checkpoints (also written on Ctrl-C / SIGTERM and at the end)."""
+    snapshot_every: int = 0
+    """Episodes between kept copies of each run's actor, ``RUN/snapshots/actor_ep<E>.safetensors``
+    (0: none), for learning curves measured on held-out flocks (``experiments/learning_curves.py``)."""
     compile: bool = False
     """Train on the fused engine (``fwflock.train.fused.FusedLearner``: the whole update as one
     compiled graph) with the environment step and acting compiled too: about 3x faster per step
@@ -452,6 +562,13 @@ class TrainConfig:
             v = getattr(self, name)
             _check(isinstance(v, int) and not isinstance(v, bool) and v >= 1, c, name, "an integer >= 1", v)
         _check(
+            isinstance(self.snapshot_every, int) and self.snapshot_every >= 0,
+            c,
+            "snapshot_every",
+            "an integer >= 0",
+            self.snapshot_every,
+        )
+        _check(
             isinstance(self.sigma_episodes, int) and self.sigma_episodes >= 0,
             c,
             "sigma_episodes",
@@ -460,6 +577,8 @@ class TrainConfig:
         )
         _check(_finite(self.gamma) and 0 <= self.gamma < 1, c, "gamma", "in [0, 1)", self.gamma)
         _check(_finite(self.reward_scale) and self.reward_scale > 0, c, "reward_scale", "> 0", self.reward_scale)
+        _check(_finite(self.near_penalty) and self.near_penalty >= 0, c, "near_penalty", ">= 0", self.near_penalty)
+        _check(_finite(self.near_distance) and self.near_distance > 0, c, "near_distance", "> 0", self.near_distance)
         for name in ("lr_actor", "lr_critic"):
             v = getattr(self, name)
             _check(_finite(v) and 0 < v <= 1, c, name, "in (0, 1]", v)
@@ -512,3 +631,17 @@ def split_overrides(
         buckets[owners[0]][key] = value
     out = [dataclasses.replace(cfg, **kw) if kw else cfg for cfg, kw in zip(base, buckets)]
     return out[0], out[1], out[2]
+
+
+def sim_config_from_json(d: dict[str, Any]) -> SimConfig:
+    """A :class:`SimConfig` from its JSON form; configs saved before ``leader_setpoint_obs`` existed
+    were trained with the leader's flown setpoints in s^e, so they load with ``flown``."""
+    return SimConfig(**{"leader_setpoint_obs": "flown", **d})
+
+
+def scenario_config_from_json(d: dict[str, Any]) -> ScenarioConfig:
+    """A :class:`ScenarioConfig` from its JSON form (JSON lists back to tuples)."""
+    d = dict(d)
+    if "leader_mixture" in d:
+        d["leader_mixture"] = tuple(tuple(p) for p in d["leader_mixture"])
+    return ScenarioConfig(**d)

@@ -5,9 +5,15 @@ Per episode (one flock of n followers flown for T steps with deterministic actio
 - reward: eq. (9), the mean of eq. (8) over the follower-steps;
 - collision rate: the percentage of follower-steps whose nearest other follower is closer than
   ``RewardConfig.collision_distance`` (2 m), the paper's metric;
-- pair collision rate: the percentage of follower-pair-steps closer than that distance.
+- pair collision rate: the percentage of follower-pair-steps closer than that distance;
+- mean rho: the mean distance of the followers to the leader [m];
+- annulus fraction: the fraction of follower-steps with d1 <= rho <= d2. Information only: eq. (7)
+  penalises followers within d1 of each other, so with many followers the best policies keep some
+  of them outside the annulus, and the reward is the measure of quality.
 
-Each is reported as its mean and variance over episodes (:func:`summarize`).
+Each is reported as its mean and variance over episodes (:func:`summarize`). The leader is any
+registered leader (``ScenarioConfig.leader``); :data:`~fwflock.sim.leaders.LEADER_SUITE` lists the
+leader suite.
 """
 
 from __future__ import annotations
@@ -32,6 +38,13 @@ class EvalResult(NamedTuple):
     """Percentage of follower-steps whose nearest other follower is closer than the collision distance."""
     pair_collision_rate: Tensor
     """Percentage of follower-pair-steps closer than the collision distance."""
+    mean_rho: Tensor
+    """Mean distance of the followers to the leader over the follower-steps [m]."""
+    annulus_fraction: Tensor
+    """Fraction of follower-steps with d1 <= rho <= d2."""
+
+
+METRICS = ("reward", "collision_rate", "pair_collision_rate", "mean_rho", "annulus_fraction")
 
 
 def close_pairs(pos: Tensor, active: Tensor, distance: float) -> tuple[Tensor, Tensor]:
@@ -67,23 +80,28 @@ def evaluate_policy(
     sim: SimConfig | None = None,
     reward: RewardConfig | None = None,
     scenario: ScenarioConfig | None = None,
+    leader: str | None = None,
 ) -> EvalResult:
     """Fly ``episodes`` flocks of ``n_followers`` for ``steps`` steps with deterministic actions.
 
     All episodes run as one batch of flocks; a given ``seed`` gives every policy the same initial
     flocks and leader commands (the leader and the disturbances draw from the env's generator in the
-    same order whatever the followers do). ``policy=None`` holds a = 0 (a do-nothing baseline).
+    same order whatever the followers do, and whichever ``SimConfig.leader_setpoint_obs``).
+    ``policy=None`` holds a = 0 (a do-nothing baseline). ``leader`` overrides ``scenario.leader``.
     """
     act = as_controller(policy)
     reward = reward or RewardConfig()
     sc = dataclasses.replace(
         scenario or ScenarioConfig(), min_followers=n_followers, max_followers=n_followers, max_steps=steps
     )
+    if leader is not None:
+        sc = dataclasses.replace(sc, leader=leader)
     env = FlockEnv(episodes, sim, sc, reward, seed=seed)
     obs = env.reset()
     f64 = torch.float64
     total, coll, count = (torch.zeros(episodes, dtype=f64) for _ in range(3))
     close, pairs = torch.zeros(episodes, dtype=f64), torch.zeros(episodes, dtype=f64)
+    rho_sum, inside = torch.zeros(episodes, dtype=f64), torch.zeros(episodes, dtype=f64)
     with torch.no_grad():
         for _ in range(steps):
             res = env.step(act(obs))
@@ -91,6 +109,9 @@ def evaluate_policy(
             total += (res.reward.total.to(f64) * acted).sum(1)
             coll += (res.reward.collided.to(f64) * acted).sum(1)
             count += acted.sum(1)
+            rho = res.reward.rho.to(f64)
+            rho_sum += (rho * acted).sum(1)
+            inside += (((rho >= reward.d1) & (rho <= reward.d2)).to(f64) * acted).sum(1)
             c, p = close_pairs(env.flock.state[:, 1:, :2], res.acted, reward.collision_distance)
             close += c
             pairs += p
@@ -99,17 +120,16 @@ def evaluate_policy(
         reward=total / count.clamp(min=1),
         collision_rate=100 * coll / count.clamp(min=1),
         pair_collision_rate=100 * close / pairs.clamp(min=1),
+        mean_rho=rho_sum / count.clamp(min=1),
+        annulus_fraction=inside / count.clamp(min=1),
     )
 
 
 def summarize(result: EvalResult) -> dict[str, float]:
     """Mean and variance over episodes of each metric (the ``results`` rows of ``fwflock evaluate``)."""
     out: dict[str, float] = {}
-    for name, x in (
-        ("reward", result.reward),
-        ("collision_rate", result.collision_rate),
-        ("pair_collision_rate", result.pair_collision_rate),
-    ):
+    for name in METRICS:
+        x = getattr(result, name)
         out[f"{name}_mean"] = float(x.mean())
         out[f"{name}_var"] = float(x.var()) if x.numel() > 1 else 0.0
     return out
@@ -123,25 +143,49 @@ def evaluate_table(
     seed: int = 0,
     sim: SimConfig | None = None,
     reward: RewardConfig | None = None,
-) -> list[dict[str, float | int]]:
-    """:func:`evaluate_policy` for each n in ``followers``: the ``results`` rows of ``fwflock evaluate``."""
+    leaders: tuple[str, ...] = ("random",),
+) -> list[dict[str, float | int | str]]:
+    """:func:`evaluate_policy` for each leader and each n: the ``results`` rows of ``fwflock evaluate``."""
     rows = []
-    for n in followers:
-        res = evaluate_policy(policy, n, episodes, steps, seed, sim, reward)
-        rows.append({"followers": n, "episodes": episodes, "steps": steps, **summarize(res)})
+    for name in leaders:
+        for n in followers:
+            res = evaluate_policy(policy, n, episodes, steps, seed, sim, reward, leader=name)
+            rows.append({"leader": name, "followers": n, "episodes": episodes, "steps": steps, **summarize(res)})
     return rows
 
 
-def format_table(rows: list[dict[str, float | int]]) -> str:
+def format_table(rows: list[dict[str, float | int | str]]) -> str:
     """A markdown table of :func:`evaluate_table` rows (mean ± standard deviation over episodes)."""
     lines = [
-        "| n | episodes | steps | reward | collision rate [%] | pair collision rate [%] |",
-        "|---|---|---|---|---|---|",
+        "| leader | n | episodes | steps | reward | collision rate [%] | pair collision rate [%] | mean rho [m] "
+        "| in [d1, d2] |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         cells = [
             f"{r[f'{k}_mean']:.{d}f} ± {r[f'{k}_var'] ** 0.5:.{d}f}"
-            for k, d in (("reward", 1), ("collision_rate", 3), ("pair_collision_rate", 4))
+            for k, d in (
+                ("reward", 1),
+                ("collision_rate", 3),
+                ("pair_collision_rate", 4),
+                ("mean_rho", 1),
+                ("annulus_fraction", 2),
+            )
         ]
-        lines.append(f"| {r['followers']} | {r['episodes']} | {r['steps']} | " + " | ".join(cells) + " |")
+        lines.append(
+            f"| {r.get('leader', 'random')} | {r['followers']} | {r['episodes']} | {r['steps']} | "
+            + " | ".join(cells)
+            + " |"
+        )
+    return "\n".join(lines)
+
+
+def format_comparison(results: dict[str, list[dict[str, float | int | str]]], metric: str, digits: int) -> str:
+    """One markdown table of ``metric``'s mean: a row per (leader, n), a column per policy."""
+    names = list(results)
+    lines = ["| leader | n | " + " | ".join(names) + " |", "|---|---|" + "---|" * len(names)]
+    first = results[names[0]]
+    for k, row in enumerate(first):
+        cells = [f"{results[nm][k][f'{metric}_mean']:.{digits}f}" for nm in names]
+        lines.append(f"| {row['leader']} | {row['followers']} | " + " | ".join(cells) + " |")
     return "\n".join(lines)

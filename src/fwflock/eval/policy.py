@@ -19,7 +19,7 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import save_file
 
-from fwflock.config import NetConfig, RewardConfig, SimConfig
+from fwflock.config import NetConfig, RewardConfig, SimConfig, sim_config_from_json
 from fwflock.nets import Actor
 from fwflock.train.checkpoint import CheckpointError
 from fwflock.train.settings import PRESETS, Settings, net_config_from_json, train_config_from_json
@@ -76,6 +76,8 @@ def _run_files(path: Path) -> tuple[Path, Path | None]:
     if not path.exists():
         raise CheckpointError(f"no policy or run at {path}")
     side = path.parent / "config.json"
+    if not side.exists() and path.parent.name == "snapshots":  # RUN/snapshots/actor_ep<E>.safetensors
+        side = path.parent.parent / "config.json"
     return path, side if side.exists() else None
 
 
@@ -92,7 +94,7 @@ def load_policy(path: str | Path, device: str = "cpu") -> Policy:
     try:
         if meta.get("format") == POLICY_FORMAT:
             net = net_config_from_json(json.loads(meta["net"]))
-            sim = SimConfig(**json.loads(meta["sim"]))
+            sim = sim_config_from_json(json.loads(meta["sim"]))
             reward = RewardConfig(**json.loads(meta["reward"]))
             info = json.loads(meta.get("info", "{}"))
         elif config_path is not None and config_path.exists():
@@ -169,7 +171,15 @@ def package_run(run: str | Path, out: str | Path) -> Path:
 
 
 # Fields of TrainConfig that say how a run was executed or logged, not what it learned.
-_NOT_SETTINGS = ("episodes", "compile", "threads", "flush_denormal", "log_every", "checkpoint_every")
+_NOT_SETTINGS = (
+    "episodes",
+    "compile",
+    "threads",
+    "flush_denormal",
+    "log_every",
+    "checkpoint_every",
+    "snapshot_every",
+)
 
 
 def _changed(info: dict) -> str:

@@ -111,10 +111,15 @@ def fly_highfi(
     t0 = time.perf_counter()
     now = read()
     states.append(now[:, :5].numpy())
+    preview = sim.leader_setpoint_obs == "coming"
+    flown = now[0, [3, 4]]  # before the first step the leader "flew" its initial roll and airspeed
     for k in range(steps):
         lsp = torch.tensor(lead_sp[k], dtype=torch.float32)
         uavs[0].set_setpoints(float(lsp[0]), float(lsp[1]))
-        obs = observe(now[None, 0], lsp[None], now[None, 1:], active)
+        # s_6^e, s_9^e (eq. 2): the setpoints the leader broadcasts before this step, or those it flew
+        # in the last one, as the policy was trained (SimConfig.leader_setpoint_obs).
+        shown = lsp if preview else flown
+        obs = observe(now[None, 0], shown[None], now[None, 1:], active)
         for i, (s_e, s_o) in unpad(obs).items():  # each follower decides alone, from its own view
             with torch.no_grad():
                 a = actor(s_e[None], s_o[None], torch.ones(1, s_o.shape[0], dtype=torch.bool))[0]
@@ -125,6 +130,7 @@ def fly_highfi(
             u.run(sim.dt)
         now = read()
         states.append(now[:, :5].numpy())
+        flown = lsp
         r = compute_reward(observe(now[None, 0], lsp[None], now[None, 1:], active), reward)
         rewards.append(r.total[0].numpy())
         collided.append(r.collided[0].numpy())

@@ -11,7 +11,7 @@ from fwflock.compiling import compile_static
 from fwflock.config import RewardConfig, ScenarioConfig, SimConfig
 from fwflock.mdp.observation import Observation, observe
 from fwflock.mdp.reward import Reward, compute_reward
-from fwflock.sim.flock import Flock, membership
+from fwflock.sim.flock import Flock, Membership, membership
 from fwflock.sim.leaders import Leader
 
 
@@ -35,7 +35,7 @@ class StepResult(NamedTuple):
 
 
 class Transition(NamedTuple):
-    """What :attr:`FlockEnv.transition_fn` computes for one decision step, before it is installed."""
+    """What :attr:`FlockEnv.physics_fn` computes for one decision step, before it is installed."""
 
     state: Tensor
     """``[B, 1+N, 6]`` UAV states after the step (joining followers not yet spawned)."""
@@ -45,10 +45,6 @@ class Transition(NamedTuple):
     """``[B]`` decision steps since reset, after the step."""
     active: Tensor
     """``[B, N]`` the squad after the step."""
-    next_obs: Observation
-    """s' for the followers that acted."""
-    reward: Reward
-    """Eqs. (6)-(8) on ``next_obs``."""
     changed: Tensor
     """``[2]`` bool: whether any follower joined, and whether any joined or left."""
 
@@ -96,7 +92,7 @@ class FlockEnv:
 
         flock = self.flock
 
-        def transition(
+        def physics(
             state: Tensor,
             setpoint: Tensor,
             actions: Tensor,
@@ -110,14 +106,19 @@ class FlockEnv:
             state, setpoint = flock._advance_impl(state, setpoint, actions, active, sp_leader, eta)
             t = t + 1
             now = membership(t, join_step, leave_step)
-            next_obs = observe(state[:, 0], setpoint[:, 0], state[:, 1:], active)  # s' of those who acted
-            reward = compute_reward(next_obs, cfg)
             changed = torch.stack(((now & ~active).any(), (now != active).any()))  # [joined, joined or left]
-            return Transition(state, setpoint, t, now, next_obs, reward, changed)
+            return Transition(state, setpoint, t, now, changed)
 
-        self.transition_fn = transition
-        """The step's physics, squad update, s' and reward (eqs. 1, 4-8) as one pure function of tensors."""
-        self._transition = compile_static(transition) if compile else transition
+        def outcome(leader: Tensor, command: Tensor, followers: Tensor, acted: Tensor) -> tuple[Observation, Reward]:
+            next_obs = observe(leader, command, followers, acted)  # s' of those who acted
+            return next_obs, compute_reward(next_obs, cfg)  # eqs. (6)-(8) on s'
+
+        self.physics_fn = physics
+        """The step's physics and squad update (eqs. 1, 4-5) as one pure function of tensors."""
+        self.outcome_fn = outcome
+        """s' and its reward (eqs. 2-3, 6-8) from the installed state, as one pure function of tensors."""
+        self._physics = compile_static(physics) if compile else physics
+        self._outcome = compile_static(outcome) if compile else outcome
         self._observe = compile_static(observe) if compile else observe
         self._obs: Observation | None = None
 
@@ -140,9 +141,7 @@ class FlockEnv:
     def observe(self, active: Tensor | None = None) -> Observation:
         """Observations of the current state for the given (default: current) squad."""
         f = self.flock
-        return self._observe(
-            f.leader_state, f.leader_setpoint, f.follower_state, f.active if active is None else active
-        )
+        return self._observe(f.leader_state, f.leader_command, f.follower_state, f.active if active is None else active)
 
     def reset(
         self,
@@ -163,19 +162,28 @@ class FlockEnv:
         f = self.flock
         actions = f.check_actions(actions)
         sp_l, eta = f.draw()
-        tr = self._transition(f.state, f.setpoint, actions, f.active, sp_l, eta, f.t, f.join_step, f.leave_step)
-        return self.commit(tr)
+        tr = self._physics(f.state, f.setpoint, actions, f.active, sp_l, eta, f.t, f.join_step, f.leave_step)
+        change, changed = self.install(tr)
+        next_obs, reward = self._outcome(f.leader_state, f.leader_command, f.follower_state, change.acted)
+        return self.result(next_obs, reward, change, changed)
 
-    def commit(self, tr: Transition) -> StepResult:
-        """Install a :class:`Transition` computed from the current state (by :attr:`transition_fn`)."""
+    def install(self, tr: Transition) -> tuple[Membership, bool]:
+        """Install a :class:`Transition` computed from the current state (by :attr:`physics_fn`).
+
+        Spawns the followers that joined and sets the leader command they observe next. Returns the
+        squad changes and whether the squad changed at all.
+        """
         joined_any, changed = tr.changed.tolist()  # the step's one device sync
-        change = self.flock.commit(tr.state, tr.setpoint, tr.t, tr.active, joined_any)
-        obs = self.observe() if changed else tr.next_obs
+        return self.flock.commit(tr.state, tr.setpoint, tr.t, tr.active, joined_any), changed
+
+    def result(self, next_obs: Observation, reward: Reward, change: Membership, changed: bool) -> StepResult:
+        """The :class:`StepResult` of an installed step, given s' and its reward (:attr:`outcome_fn`)."""
+        obs = self.observe() if changed else next_obs
         self._obs = obs
         return StepResult(
             obs=obs,
-            reward=tr.reward,
-            next_obs=tr.next_obs,
+            reward=reward,
+            next_obs=next_obs,
             acted=change.acted,
             joined=change.joined,
             left=change.left,

@@ -4,6 +4,8 @@ Tensors (batch first):
 
 - ``state``     ``[B, 1+N, 6]``  UAV states; index 0 is the leader, 1..N the follower slots.
 - ``setpoint``  ``[B, 1+N, 2]``  setpoints (phi_d, v_d) flown during the last decision step.
+- ``leader_command`` ``[B, 2]``  the leader setpoints the followers observe (s_6^e, s_9^e):
+  the coming step's, or the step's just flown (``SimConfig.leader_setpoint_obs``).
 - ``active``    ``[B, N]`` bool  which follower slots are in the squad now.
 - ``join_step`` / ``leave_step`` ``[B, N]`` long: a slot is active while
   ``join_step <= t < leave_step``; :data:`NEVER` means "not scheduled".
@@ -142,7 +144,10 @@ class Flock:
         self.generator = torch.Generator(device=self.device)
         self.seed(seed)
         self.kinematics = FixedWingKinematics(self.sim_cfg)
-        self.leader = leader if leader is not None else make_leader(self.scenario_cfg.leader)
+        if leader is None:
+            leader = make_leader(self.scenario_cfg.leader, self.scenario_cfg, self.sim_cfg)
+        self.leader = leader
+        self.preview = self.sim_cfg.leader_setpoint_obs == "coming"
         self._advance = compile_static(self._advance_impl) if compile else self._advance_impl
         self.action_high = torch.tensor(
             [self.sim_cfg.max_roll_action, self.sim_cfg.max_speed_action], device=self.device, dtype=self.dtype
@@ -155,6 +160,7 @@ class Flock:
         b, n = batch_size, self.n_slots
         self.state = torch.zeros(b, 1 + n, STATE_DIM, device=self.device, dtype=self.dtype)
         self.setpoint = torch.zeros(b, 1 + n, 2, device=self.device, dtype=self.dtype)
+        self.leader_command = torch.zeros(b, 2, device=self.device, dtype=self.dtype)
         self.t = torch.zeros(b, dtype=torch.long, device=self.device)
         self.join_step = torch.full((b, n), NEVER, dtype=torch.long, device=self.device)
         self.leave_step = torch.full((b, n), NEVER, dtype=torch.long, device=self.device)
@@ -173,7 +179,7 @@ class Flock:
 
     @property
     def leader_setpoint(self) -> Tensor:
-        """``[B, 2]`` the leader's current setpoints (phi_d^l, v_d^l)."""
+        """``[B, 2]`` the setpoints (phi_d^l, v_d^l) the leader flew during the last decision step."""
         return self.setpoint[:, 0]
 
     @property
@@ -255,6 +261,16 @@ class Flock:
         self.setpoint = batch_fastest(torch.where(mask[:, None, None], new_sp, self.setpoint))
         self.active = self._membership()
         self.leader.reset(self, mask)
+        self._next_command(mask)
+
+    def _next_command(self, mask: Tensor | None = None) -> None:
+        """Set :attr:`leader_command` for the flocks in ``mask`` (None: all), per ``leader_setpoint_obs``.
+
+        With ``coming`` the leader chooses the next step's setpoints now, from the current state, and
+        flies them in the next :meth:`step`; with ``flown`` the followers see the setpoints just flown.
+        """
+        cmd = self.leader.setpoints(self) if self.preview else self.setpoint[:, 0]
+        self.leader_command = cmd.clone() if mask is None else torch.where(mask[:, None], cmd, self.leader_command)
 
     # --- dynamics ----------------------------------------------------------------------------
     def check_actions(self, actions: Tensor) -> Tensor:
@@ -298,18 +314,21 @@ class Flock:
         return self.kinematics.step(state, sp, eta), sp
 
     def draw(self) -> tuple[Tensor, Tensor]:
-        """The coming decision step's randomness: the leader's setpoints ``[B, 2]`` and the noise eta.
+        """The coming decision step's leader setpoints ``[B, 2]`` and its noise eta.
 
-        eta is ``[B, 1+N, 3]`` (batch-fastest), drawn once per decision step. Drawing it apart from
-        the physics (:meth:`_advance_impl`) lets a caller fuse the physics into a larger compiled step.
+        The setpoints are :attr:`leader_command` (chosen at the end of the last step) with
+        ``leader_setpoint_obs='coming'``, or drawn from the leader now with ``flown``. eta is
+        ``[B, 1+N, 3]`` (batch-fastest), drawn once per decision step. Drawing it apart from the
+        physics (:meth:`_advance_impl`) lets a caller fuse the physics into a larger compiled step.
         """
-        sp_l = self.leader.setpoints(self)  # [B, 2]
+        sp_l = self.leader_command if self.preview else self.leader.setpoints(self)  # [B, 2]
         b, m = self.state.shape[:2]
         eta = torch.randn(3, m, b, generator=self.generator, device=self.device, dtype=self.dtype)
         return sp_l, eta.permute(2, 1, 0) * self._sigma
 
     def commit(self, state: Tensor, setpoint: Tensor, t: Tensor, active: Tensor, joined_any: bool) -> Membership:
-        """Install the state after a step's physics and squad ``active``, spawning the followers that joined.
+        """Install the state after a step's physics and squad ``active``, spawning the followers that
+        joined, then set the leader command the followers observe next (:meth:`_next_command`).
 
         ``joined_any`` says whether any slot joined (``active & ~self.active`` anywhere): the caller
         knows it without another device sync when it computed the step in one graph.
@@ -323,6 +342,7 @@ class Flock:
             )
             self.state = batch_fastest(torch.cat((self.state[:, :1], fol), dim=1))
             self.setpoint[:, 1:] = torch.where(joined[..., None], fol[..., [PHI, V]], self.setpoint[:, 1:])
+        self._next_command()
         return Membership(acted=acted, joined=joined, left=acted & ~active)
 
     def step(self, actions: Tensor) -> Membership:

@@ -11,6 +11,7 @@ import torch
 
 from fwflock.compiling import compile_static
 from fwflock.mdp.env import FlockEnv
+from fwflock.mdp.reward import Reward
 from fwflock.nets import Actor, Critic
 from fwflock.train.cacer import Learner
 from fwflock.train.fused import FusedLearner
@@ -47,6 +48,7 @@ class Group:
         # is divided by it first (once per change of sigma, not per step).
         self._sigma_unit = 1.0 / self.high if cfg.sigma_units == "absolute" else torch.ones_like(self.high)
         self.learning_starts = cfg.learning_starts
+        self.near = (cfg.near_penalty, cfg.near_distance)
         self._fused_step = self._build_fused_step() if cfg.compile else None
         self.obs = None
         self.device = dev
@@ -91,8 +93,9 @@ class Group:
             a = self.learner.explore(obs.s_e, obs.s_o, obs.s_o_mask, noise, self._sigma_t, self.high)  # [P, N, 2]
             res = self.env.step(a)
             nxt = res.next_obs
+            r = learner_reward(res.reward, *self.near)
             self.replay.add(
-                res.acted, obs.s_e, obs.s_o, obs.s_o_mask, a, res.reward.total, nxt.s_e, nxt.s_o, nxt.s_o_mask
+                res.acted, obs.s_e, obs.s_o, obs.s_o_mask, a, r, nxt.s_e, nxt.s_o, nxt.s_o_mask
             )  # Algorithm 1, line 14: every follower's tuple goes into the shared memory
             _add_episode_stats(self.ep_reward, self.ep_steps, self.ep_coll, res.acted, res.reward)
             self.obs = res.obs
@@ -111,46 +114,64 @@ class Group:
         return True
 
     def _act_and_store(self, noise: torch.Tensor, where: Callable[[], str]) -> int:
-        """Acting, the environment step, the replay write and the episode sums as one compiled call.
+        """Acting, the environment step, the replay write and the episode sums as two compiled calls.
 
         The same operations as the unfused branch of :meth:`step`, in the same order, with the
-        randomness drawn outside the graph in the same order from the same generators. Returns the
-        smallest replay fill over the runs.
+        randomness drawn outside the graphs in the same order from the same generators. The first
+        call acts and flies the step; the environment then installs it (spawning joiners and taking
+        the leader's next command, which s' shows); the second builds s' and its reward and writes
+        the replay. Returns the smallest replay fill over the runs.
         """
-        obs, f = self.obs, self.env.flock
+        obs, env = self.obs, self.env
+        f = env.flock
+        act_and_fly, store = self._fused_step
         sp_l, eta = f.draw()
         with torch.no_grad():
-            a, tr, flags = self._fused_step(
+            a, tr, finite = act_and_fly(
                 self.learner.flat_a.flat,
                 (obs.s_e, obs.s_o, obs.s_o_mask, noise, self._sigma_t, self.high),
                 (f.state, f.setpoint, f.active, sp_l, eta, f.t, f.join_step, f.leave_step),
+            )
+            if not bool(finite):
+                bad = int((~torch.isfinite(a).all(-1) & f.active).any(-1).nonzero()[0])
+                raise TrainingError(
+                    f"non-finite action in run {run_name(self.embedding, self.seeds[bad])} at {where()}"
+                )
+            change, changed = env.install(tr)
+            next_obs, reward, filled = store(
+                (obs.s_e, obs.s_o, obs.s_o_mask, a),
+                (f.leader_state, f.leader_command, f.follower_state, change.acted),
                 (self.replay._store, self.replay.pos, self.replay.size),
                 (self.ep_reward, self.ep_steps, self.ep_coll),
             )
-        finite, filled = flags.tolist()
-        if not finite:
-            bad = int((~torch.isfinite(a).all(-1) & f.active).any(-1).nonzero()[0])
-            raise TrainingError(f"non-finite action in run {run_name(self.embedding, self.seeds[bad])} at {where()}")
-        self.obs = self.env.commit(tr).obs
-        return filled
+        self.obs = env.result(next_obs, reward, change, changed).obs
+        return int(filled)
 
-    def _build_fused_step(self) -> Callable:
-        explore, transition, add = self.learner.explore_fn, self.env.transition_fn, self.replay.add_fn
+    def _build_fused_step(self) -> tuple[Callable, Callable]:
+        explore, physics, outcome = self.learner.explore_fn, self.env.physics_fn, self.env.outcome_fn
+        add = self.replay.add_fn
         dtype = self.env.flock.dtype
+        near = self.near
 
-        def fused_step(theta_a, acting, env, replay, stats):
+        def act_and_fly(theta_a, acting, env):
             s_e, s_o, mask, noise, sigma, high = acting
             state, setpoint, active, sp_l, eta, t, join_step, leave_step = env
             a = explore(theta_a, s_e, s_o, mask, noise, sigma, high)  # [P, N, 2]
             finite = (torch.isfinite(a).all(-1) | ~active).all()  # inactive slots are ignored, as in check_actions
-            tr = transition(state, setpoint, a.to(dtype), active, sp_l, eta, t, join_step, leave_step)
-            nxt = tr.next_obs
-            store, pos, size = replay
-            add(store, pos, size, active, (s_e, s_o, mask, a, tr.reward.total, nxt.s_e, nxt.s_o, nxt.s_o_mask))
-            _add_episode_stats(*stats, active, tr.reward)
-            return a, tr, torch.stack((finite.long(), size.min()))
+            tr = physics(state, setpoint, a.to(dtype), active, sp_l, eta, t, join_step, leave_step)
+            return a, tr, finite
 
-        return compile_static(fused_step, fullgraph=True)
+        def store(transition, after, replay, stats):
+            s_e, s_o, mask, a = transition
+            leader, command, followers, acted = after
+            nxt, reward = outcome(leader, command, followers, acted)
+            st, pos, size = replay
+            r = learner_reward(reward, *near)
+            add(st, pos, size, acted, (s_e, s_o, mask, a, r, nxt.s_e, nxt.s_o, nxt.s_o_mask))
+            _add_episode_stats(*stats, acted, reward)
+            return nxt, reward, size.min()
+
+        return compile_static(act_and_fly, fullgraph=True), compile_static(store, fullgraph=True)
 
     def end_episode(self, episode: int) -> None:
         k = episode % self.win_reward.shape[1]
@@ -185,6 +206,13 @@ class Group:
         actor = self.learner.actor.member(i, self.templates[0])
         critic = self.learner.critic.member(i, self.templates[1])
         return _plain(actor.state_dict()), _plain(critic.state_dict())
+
+
+def learner_reward(reward: Reward, near_penalty: float, near_distance: float) -> torch.Tensor:
+    """``[P, N]`` the reward the learner stores: eq. (8), plus the optional ``near_penalty`` (TrainConfig)."""
+    if near_penalty == 0:
+        return reward.total
+    return reward.total - near_penalty * (1 - reward.min_gap / near_distance).clamp(min=0)
 
 
 def _add_episode_stats(ep_reward, ep_steps, ep_coll, acted: torch.Tensor, reward) -> None:

@@ -8,7 +8,15 @@ from typing import Any
 
 import torch
 
-from fwflock.config import NetConfig, RewardConfig, ScenarioConfig, SimConfig, TrainConfig
+from fwflock.config import (
+    NetConfig,
+    RewardConfig,
+    ScenarioConfig,
+    SimConfig,
+    TrainConfig,
+    scenario_config_from_json,
+    sim_config_from_json,
+)
 
 FORMAT_VERSION = 1
 
@@ -24,6 +32,9 @@ PRESETS: dict[str, TrainConfig] = {
     # `scaled` with `fast`'s schedule: a minibatch of 256 every 4 steps. The faster variant of the
     # setting that learns; its Table II is in the README next to `scaled`'s.
     "scaled_fast": TrainConfig(reward_scale=0.01, batch_size=256, update_every=4, learning_starts=256),
+    # `scaled` trained behind a mix of leaders and bigger squads (PRESET_ENV): what the ablations in
+    # docs/research.md found helps behind any leader and in squads up to 20. Ours.
+    "robust": TrainConfig(reward_scale=0.01),
     # Minutes: a short run that learns visibly on a laptop (`fwflock reproduce --preset quick`, the
     # learning test). Algorithm 1 unchanged; ours are the constant exploration and a reward scale that
     # lets the critic reach the returns' scale quickly (see README, "Reward scale").
@@ -51,6 +62,14 @@ PRESETS: dict[str, TrainConfig] = {
         checkpoint_every=2,
     ),
 }
+
+
+PRESET_ENV: dict[str, dict[str, Any]] = {
+    # Per episode, the paper's random leader or a random pre-planned path (each with probability
+    # 1/2), and squads of 3 to 20 followers instead of 3 to 10.
+    "robust": {"leader": "mixture", "leader_mixture": (("random", 0.5), ("path", 0.5)), "max_followers": 20},
+}
+"""Environment settings (SimConfig/ScenarioConfig/RewardConfig fields) that a preset changes; ``--set`` wins."""
 
 
 class TrainingError(RuntimeError):
@@ -124,8 +143,8 @@ class Settings:
             seeds=[int(s) for s in d["seeds"]],
             preset=d["preset"],
             train=train_config_from_json(d["train"]),
-            sim=SimConfig(**d["sim"]),
-            scenario=ScenarioConfig(**d["scenario"]),
+            sim=sim_config_from_json(d["sim"]),
+            scenario=scenario_config_from_json(d["scenario"]),
             reward=RewardConfig(**d["reward"]),
             net=net_config_from_json(d["net"]),
             device=d.get("device", "cpu"),

@@ -113,6 +113,10 @@ class Trainer:
                 meta = {"embedding": g.embedding, "seed": str(s), "episode": str(self.episode)}
                 _atomic_save(actor, d / "actor.safetensors", meta)
                 _atomic_save(critic, d / "critic.safetensors", meta)
+                every = self.st.train.snapshot_every
+                if every and self.episode % every == 0:
+                    (d / "snapshots").mkdir(exist_ok=True)
+                    _atomic_save(actor, d / "snapshots" / f"actor_ep{self.episode:06d}.safetensors", meta)
         return path
 
     def load(self, path: Path) -> None:
@@ -182,7 +186,8 @@ class Trainer:
                     eps = (self.episode - ep_log) / max(now - t_log, 1e-9)
                     t_log, ep_log = now, self.episode
                     self._log(loggers, sigma, eps)
-                if self.episode % cfg.checkpoint_every == 0 or self.episode == cfg.episodes:
+                snap = cfg.snapshot_every and self.episode % cfg.snapshot_every == 0
+                if self.episode % cfg.checkpoint_every == 0 or self.episode == cfg.episodes or snap:
                     self.save()
                 if self._stop or (stop is not None and stop()):
                     self.save()
