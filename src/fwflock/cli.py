@@ -13,6 +13,10 @@ from typing import Any
 from fwflock.config import ConfigError, split_overrides
 
 FLY_CONTROLLERS = ("random", "zero")
+LEADER_HELP = (
+    "leader: random (the paper's), path (random pre-planned paths), mixture, straight, schedule, or a "
+    "leader-suite path: straight_speed gentle s_turns racetrack orbit jsbsim"
+)
 
 
 def _parse_set(items: list[str]) -> dict[str, Any]:
@@ -44,6 +48,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         raise ConfigError(f"--steps must be >= 1 (got {args.steps})")
     if args.join and not 1 <= args.join_at < args.steps:
         raise ConfigError(f"--join-at must be in [1, {args.steps - 1}] (got {args.join_at})")
+    _leaders([args.leader])
     torch.manual_seed(args.seed)  # the only global seeding; the env owns its generator
     n = args.followers + args.join
     overrides = {"max_followers": n, "min_followers": 1, "max_steps": args.steps, "leader": args.leader}
@@ -310,6 +315,7 @@ def _cmd_squad(args: argparse.Namespace) -> int:
     if args.join and not 1 <= args.join_at < args.steps:
         raise ConfigError(f"--join-at must be in [1, {args.steps - 1}] (got {args.join_at})")
     torch.set_num_threads(args.threads)
+    _leaders([args.leader])
     ctrl, sim, reward, what = _policy_source(args)
     flight = fly_squad(ctrl, sim, reward, args.seed, args.initial, args.join, args.join_at, args.steps, args.leader)
     out = Path(args.out)
@@ -478,7 +484,7 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--join-at", type=int, default=100, help="step at which the --join followers join")
     fly.add_argument("--steps", type=int, default=200, help="decision steps (seconds) to fly")
     fly.add_argument("--seed", type=int, default=0, help="random seed")
-    fly.add_argument("--leader", default="random", help="leader model (random, straight, schedule)")
+    fly.add_argument("--leader", default="random", help=LEADER_HELP)
     fly.add_argument("--controller", choices=FLY_CONTROLLERS, default="random", help="follower controller")
     fly.add_argument("--out", default="runs/fly", help="output folder")
     _add_set(fly, "SimConfig/ScenarioConfig/RewardConfig")
@@ -491,7 +497,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument(
         "--preset",
         help="paper (default; Algorithm 1 as published), scaled (the same with rewards x 0.01: it learns), "
-        "fast (paper with batch 256 every 4 steps), scaled_fast (scaled with batch 256 every 4 steps), quick, smoke",
+        "robust (scaled behind a mix of the random leader and random paths, squads of 3-20: the shipped "
+        "setting), fast (paper with batch 256 every 4 steps), scaled_fast (scaled with batch 256 every 4 steps), "
+        "quick, smoke",
     )
     train.add_argument("--episodes", type=int, help="override the preset's number of episodes M")
     train.add_argument("--out", help="run folder (config, checkpoint, logs, weights)")
@@ -539,7 +547,7 @@ def build_parser() -> argparse.ArgumentParser:
     sq.add_argument("--join", type=int, default=4, help="followers that join")
     sq.add_argument("--join-at", type=int, default=100, help="step at which they join")
     sq.add_argument("--steps", type=int, default=200, help="steps (seconds) to fly")
-    sq.add_argument("--leader", default="random", help="leader model (random, straight, schedule)")
+    sq.add_argument("--leader", default="random", help=LEADER_HELP)
     sq.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
     sq.add_argument("--threads", type=int, default=1, help="torch threads")
     sq.set_defaults(func=_cmd_squad)
@@ -547,8 +555,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument(
         "--preset",
         default="quick",
-        help="paper (the full protocol), scaled (the same with rewards x 0.01: it learns), quick (~12 min here), "
-        "micro (seconds)",
+        help="paper (the full protocol), scaled (the same with rewards x 0.01: it learns), robust (the shipped "
+        "setting: scaled behind mixed leaders, squads of 3-20), quick (~12 min here), micro (seconds)",
     )
     rp.add_argument("--out", default="runs/reproduce", help="output folder (training runs and report/)")
     rp.add_argument("--embedding", nargs="+", default=["lstm", "sa", "cnnmp", "semp"], help="embeddings to compare")

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from fwflock.config import ConfigError, NetConfig, RewardConfig, ScenarioConfig, SimConfig, TrainConfig
+from fwflock.config import ConfigError, NetConfig, RewardConfig, SimConfig, TrainConfig, split_overrides
 
 EMBEDDING_ORDER = ("lstm", "sa", "cnnmp", "semp")  # the paper's row order
 
@@ -72,6 +72,8 @@ REPRO_PRESETS: dict[str, ReproPreset] = {
     "paper": ReproPreset(train="paper", seeds=(0, 1, 2), compile=True),
     # The same with the `scaled` training preset (rewards x 0.01 inside the learner), which learns.
     "scaled": ReproPreset(train="scaled", seeds=(0, 1, 2), compile=True),
+    # The shipped setting: `scaled` behind a mix of leaders, squads of 3 to 20 (the `robust` preset).
+    "robust": ReproPreset(train="robust", seeds=(0, 1, 2), compile=True),
     # Under 20 min on a 2-core machine: the `quick` training preset (150 episodes, reward scale 0.01),
     # 2 seeds, 50 test episodes per n. It shows early learning, not the paper's converged policies.
     "quick": ReproPreset(train="quick", seeds=(0, 1), eval_episodes=50),
@@ -225,7 +227,7 @@ def reproduce(
     ``episodes`` overrides the preset's training episodes M (None keeps them).
     """
     from fwflock.nets import EMBEDDINGS
-    from fwflock.train.settings import PRESETS, Settings
+    from fwflock.train.settings import PRESET_ENV, PRESETS, Settings
 
     if preset not in REPRO_PRESETS:
         raise ConfigError(f"--preset must be one of {sorted(REPRO_PRESETS)} (got {preset!r})")
@@ -245,7 +247,8 @@ def reproduce(
     specs = []
     for e in embeddings:
         for s in seeds:
-            st = Settings([e], [s], rp.train, train, SimConfig(), ScenarioConfig(), RewardConfig(), NetConfig())
+            sim, scenario, reward = split_overrides(PRESET_ENV.get(rp.train, {}))
+            st = Settings([e], [s], rp.train, train, sim, scenario, reward, NetConfig())
             specs.append(
                 {
                     "settings": st.to_json(),
