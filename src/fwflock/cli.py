@@ -48,7 +48,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         raise ConfigError(f"--steps must be >= 1 (got {args.steps})")
     if args.join and not 1 <= args.join_at < args.steps:
         raise ConfigError(f"--join-at must be in [1, {args.steps - 1}] (got {args.join_at})")
-    _leaders([args.leader])
+    _leaders([args.leader], suite=False)
     torch.manual_seed(args.seed)  # the only global seeding; the env owns its generator
     n = args.followers + args.join
     overrides = {"max_followers": n, "min_followers": 1, "max_steps": args.steps, "leader": args.leader}
@@ -229,10 +229,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _leaders(names: list[str]) -> tuple[str, ...]:
+def _leaders(names: list[str], suite: bool = True) -> tuple[str, ...]:
     """``--leader`` names, with ``suite`` expanded to the leader suite; unknown names exit 2."""
     from fwflock.sim.leaders import LEADER_SUITE, LEADERS
 
+    if not suite and "suite" in names:
+        raise ConfigError("--leader must name one leader here, not 'suite' (use fwflock evaluate or compare)")
     out: list[str] = []
     for name in names:
         for n in LEADER_SUITE if name == "suite" else (name,):
@@ -315,7 +317,7 @@ def _cmd_squad(args: argparse.Namespace) -> int:
     if args.join and not 1 <= args.join_at < args.steps:
         raise ConfigError(f"--join-at must be in [1, {args.steps - 1}] (got {args.join_at})")
     torch.set_num_threads(args.threads)
-    _leaders([args.leader])
+    _leaders([args.leader], suite=False)
     ctrl, sim, reward, what = _policy_source(args)
     flight = fly_squad(ctrl, sim, reward, args.seed, args.initial, args.join, args.join_at, args.steps, args.leader)
     out = Path(args.out)
