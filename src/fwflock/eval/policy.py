@@ -163,6 +163,7 @@ def package_run(run: str | Path, out: str | Path) -> Path:
         "final_avg_reward_100ep": float(last["charts/avg_reward"]),
         "final_collision_rate_100ep": float(last["charts/collision_rate"]),
         "train": cfg["train"],
+        "scenario": cfg["scenario"],
         "trained_with": [f"{e}__seed{sd}" for e in cfg["embeddings"] for sd in cfg["seeds"]],
         "torch": cfg.get("torch"),
         "machine": _machine(),
@@ -192,6 +193,16 @@ def _changed(info: dict) -> str:
     return ", ".join(diff) or "none"
 
 
+def _scenario(info: dict) -> str:
+    """The training leader and squad sizes in ``info`` (files packaged before they were recorded: the
+    paper's random leader and n = 3..10, the only setting there was)."""
+    sc = info.get("scenario") or {"leader": "random", "min_followers": 3, "max_followers": 10}
+    leader = sc["leader"]
+    if leader == "mixture":
+        leader = " + ".join(f"{w:g} {n}" for n, w in sc["leader_mixture"])
+    return f"{leader}, n = {sc['min_followers']}..{sc['max_followers']}"
+
+
 def write_model_card(folder: str | Path = SHIPPED) -> Path:
     """(Re)write ``MODEL_CARD.md`` in ``folder`` from the training info of every policy file there."""
     folder = Path(folder)
@@ -204,9 +215,10 @@ def write_model_card(folder: str | Path = SHIPPED) -> Path:
         "that metadata. A policy trained for fewer episodes than planned is a *partial* run of the",
         "preset named: its numbers are not the paper's converged result.",
         "",
-        "| file | embedding | preset | changed from the preset | seed | episodes trained / planned | wall time |"
-        " G_Avg, last 100 episodes | collision rate, last 100 episodes | runs in the same process | machine | torch |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| file | embedding | preset | changed from the preset | training leader, squad | s_6^e, s_9^e | seed "
+        "| episodes trained / planned | wall time | G_Avg, last 100 episodes | collision rate, last 100 episodes "
+        "| runs in the same process | machine | torch |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for path in sorted(folder.glob("*.safetensors")):
         pol = load_policy(path)
@@ -214,7 +226,8 @@ def write_model_card(folder: str | Path = SHIPPED) -> Path:
         done, planned = i.get("episodes"), i.get("episodes_planned")
         share = f" ({100 * done / planned:.1f}%)" if done and planned else ""
         lines.append(
-            f"| {path.name} | {pol.net.embedding} | {i.get('preset')} | {_changed(i)} | {i.get('seed')} "
+            f"| {path.name} | {pol.net.embedding} | {i.get('preset')} | {_changed(i)} | {_scenario(i)} "
+            f"| {pol.sim.leader_setpoint_obs} | {i.get('seed')} "
             f"| {done} / {planned}{share} "
             f"| {i.get('train_wall_s', 0) / 3600:.2f} h | {i.get('final_avg_reward_100ep', math.nan):.1f} "
             f"| {i.get('final_collision_rate_100ep', math.nan):.3f}% | {', '.join(i.get('trained_with', []))} "
@@ -223,7 +236,10 @@ def write_model_card(folder: str | Path = SHIPPED) -> Path:
     lines += [
         "",
         "Training settings are the preset named (`paper`: Sec. IV-A and Table I; see the README) with the",
-        "changes listed; the full settings are in each file's `info.train` metadata. Runs",
+        "changes listed; the full settings are in each file's `info.train` metadata. The s_6^e, s_9^e",
+        "column is the leader setpoints the policy was trained to see (`SimConfig.leader_setpoint_obs`):",
+        "`coming` (the paper's: the setpoints about to be flown) or `flown` (those of the step just ended);",
+        "every command flies each policy with its own. Runs",
         "trained in one process share its wall time (they step in lockstep), and every run here shared",
         "the 2-core machine with other jobs, so wall times are not speed measurements.",
         "",
