@@ -129,3 +129,22 @@ def test_highfi_config_and_cli_errors():
         HighFiConfig(wind_speed=40.0)
     assert main(["highfi", "--checkpoint", "rule", "--followers", "0"]) == 2
     assert main(["highfi", "--checkpoint", "/nonexistent"]) == 2
+
+
+def test_response_fits_recover_known_parameters():
+    from fwflock.highfi.fit import first_order, fit_second_order, fit_tau, format_fit, second_order
+
+    t = np.linspace(0, 10, 201)
+    noise = np.random.default_rng(0).normal(0, 1e-3, t.shape)
+    steps = [(t, 15 + 3 * first_order(t, 1.7) + noise, 15.0, 18.0), (t, 15 - 3 * first_order(t, 1.7), 15.0, 12.0)]
+    tau, rms = fit_tau(steps)
+    assert tau == pytest.approx(1.7, rel=0.01) and rms < 2e-3
+    y = 0.3 * second_order(t, 4.0, 0.6)
+    om, ze, rms2 = fit_second_order([(t, y, 0.0, 0.3)])
+    assert om == pytest.approx(4.0, rel=0.03) and ze == pytest.approx(0.6, abs=0.03) and rms2 < 2e-3
+    # The three regimes of the second-order step all start at 0 and settle at 1.
+    for zeta in (0.5, 1.0, 2.0):
+        r = second_order(t, 3.0, zeta)
+        assert abs(r[0]) < 1e-9 and abs(r[-1] - 1) < 1e-3
+    row = {"parameter": "tau", "data": "d", "current": 1.0, "current_rms": 0.5, "fitted": tau, "fitted_rms": rms}
+    assert "| tau | d | 1 |" in format_fit({"rows": [{**row, "per_step": [tau], "units": "m/s"}]})

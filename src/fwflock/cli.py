@@ -459,6 +459,18 @@ def _cmd_highfi_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_highfi_fit(args: argparse.Namespace) -> int:
+    from fwflock.highfi.fit import fit_dynamics, format_fit
+
+    path = _writable(str(Path(args.out) / "fit.json"), "--out")
+    doc = fit_dynamics()
+    print(f"# JSBSim X8 + autopilot at {doc['airspeed']:g} m/s, {doc['seconds']:g} s per step; least squares")
+    print(format_fit(doc))
+    path.write_text(json.dumps(doc, indent=2))
+    print(f"\nfit: {path}")
+    return 0
+
+
 def _add_set(parser: argparse.ArgumentParser, configs: str) -> None:
     parser.add_argument(
         "--set",
@@ -596,6 +608,11 @@ def build_parser() -> argparse.ArgumentParser:
     hc = sub.add_parser("highfi-check", help="X8 trim, autopilot step responses, turn rate against eq. (1)")
     hc.add_argument("--out", default="runs/highfi-check", help="output folder")
     hc.set_defaults(func=_cmd_highfi_check)
+    hfit = sub.add_parser(
+        "highfi-fit", help="fit SimConfig's roll and airspeed lags (and a turn-rate factor) to JSBSim"
+    )
+    hfit.add_argument("--out", default="runs/highfi-fit", help="output folder")
+    hfit.set_defaults(func=_cmd_highfi_fit)
     nets = sub.add_parser("nets", help="list the set embeddings with the actor's and critic's parameter counts")
     nets.add_argument("--embedding", nargs="+", help="embeddings to list (default: all registered)")
     nets.set_defaults(func=_cmd_nets)
