@@ -49,8 +49,11 @@ def _moved(before, module):
 
 @pytest.mark.parametrize("emb", ["semp", "cnnmp", "lstm", "sa"])
 @pytest.mark.parametrize("runs", [1, 2])
-def test_fused_update_matches_reference(emb, runs):
-    ref, fus = _pair([(emb, s) for s in range(runs)])
+@pytest.mark.parametrize("reward_scale", [1.0, 0.01])
+def test_fused_update_matches_reference(emb, runs, reward_scale):
+    """Catches: a wrong positive-TD mask, learning rate, target or Adam step, and (at 0.01, the
+    ``scaled`` presets') the reward scale dropped from either engine."""
+    ref, fus = _pair([(emb, s) for s in range(runs)], reward_scale=reward_scale)
     before_a = [p.detach().clone() for p in fus.actor.parameters()]
     before_c = [p.detach().clone() for p in fus.critic.parameters()]
     fractions = []
@@ -141,8 +144,9 @@ def test_explore_clips_to_the_action_box():
 
 
 def test_compiled_fused_engine_matches_reference():
-    """The compiled graph (what `fwflock train --compile` runs) against the eager reference."""
-    ref, fus = _pair([("semp", 0), ("semp", 1)], compile=True)
+    """The compiled graph (what `fwflock train --compile` runs) against the eager reference, at the
+    production reward scale (catches the scale dropped from the compiled update)."""
+    ref, fus = _pair([("semp", 0), ("semp", 1)], compile=True, reward_scale=0.01)
     rb = ReplayBuffer(2, 200, 4)
     for k in range(10):
         rb.add(torch.ones(2, 3, dtype=torch.bool), *_batch(p=2, b=3, seed=k))
@@ -161,7 +165,9 @@ def test_compiled_fused_engine_matches_reference():
 @pytest.mark.parametrize("near_penalty", [0.0, 50.0])
 def test_compiled_act_and_store_matches_the_eager_step(near_penalty):
     """The compiled acting/environment/replay step stores exactly what the eager Group.step stores:
-    the same s, a, shaped reward and s' (with the leader's coming setpoints in s'), for a mixed leader."""
+    the same s, a, shaped reward and s' (with the leader's coming setpoints in s'), for a mixed
+    leader, with followers joining and leaving. Catches a wrong stored reward (e.g. the pre-action
+    one), observation, mask or episode sum in the compiled step."""
     import dataclasses
 
     from fwflock.config import NetConfig, RewardConfig, ScenarioConfig, SimConfig
@@ -174,9 +180,14 @@ def test_compiled_act_and_store_matches_the_eager_step(near_penalty):
         sc = ScenarioConfig(leader="mixture", max_followers=6)
         st = Settings(["semp"], [0, 1], "smoke", train, SimConfig(), sc, RewardConfig(), NetConfig())
         groups.append(Group("semp", [0, 1], st))
+    from fwflock.sim.flock import NEVER
+
+    join = torch.tensor([0, 0, 0, 0, 3, 3])
+    leave = torch.tensor([NEVER, 6, NEVER, NEVER, NEVER, 7])
     for g in groups:
-        g.begin_episode()
-    for _ in range(8):
+        g.obs = g.env.reset(join_step=join, leave_step=leave)
+        g.reset_episode_stats()
+    for _ in range(9):
         for g in groups:
             g.step(0.3, update=False, batch_size=32)
     eager, fused = groups
