@@ -10,10 +10,11 @@ import pytest
 import torch
 
 from fwflock.cli import main
-from fwflock.config import NetConfig, RewardConfig, SimConfig
-from fwflock.eval.evaluate import EvalResult, close_pairs, evaluate_policy, evaluate_table, summarize
+from fwflock.config import NetConfig, RewardConfig, ScenarioConfig, SimConfig
+from fwflock.eval.evaluate import EvalResult, close_pairs, evaluate_policy, summarize
 from fwflock.eval.policy import load_policy, save_policy
 from fwflock.eval.rule import rule_controller
+from fwflock.mdp.env import FlockEnv
 from fwflock.nets import Actor
 from fwflock.train.checkpoint import CheckpointError
 
@@ -39,8 +40,10 @@ def test_close_pairs_hand_computed():
 
 
 def test_summarize_mean_and_variance_over_episodes():
-    res = EvalResult(torch.tensor([-1.0, -3.0]), torch.tensor([0.0, 2.0]), torch.tensor([0.0, 1.0]))
+    t = torch.tensor
+    res = EvalResult(t([-1.0, -3.0]), t([0.0, 2.0]), t([0.0, 1.0]), t([50.0, 70.0]), t([1.0, 0.5]))
     s = summarize(res)
+    assert s["mean_rho_mean"] == 60.0 and s["mean_rho_var"] == 200.0 and s["annulus_fraction_mean"] == 0.75
     assert s["reward_mean"] == -2.0 and s["reward_var"] == 2.0  # unbiased variance of (-1, -3)
     assert s["collision_rate_mean"] == 1.0 and s["collision_rate_var"] == 2.0
     assert s["pair_collision_rate_mean"] == 0.5
@@ -70,7 +73,10 @@ def test_collision_rates_match_a_recomputation_from_the_flight():
 def test_rule_controller_beats_doing_nothing():
     rule = summarize(evaluate_policy(rule_controller(), 6, episodes=20, steps=120, seed=1))
     zero = summarize(evaluate_policy(None, 6, episodes=20, steps=120, seed=1))
-    assert rule["reward_mean"] > zero["reward_mean"] + 100
+    # a = 0 flies straight on while the leader wanders off (mean rho ~850 m, reward ~ -800 here); the
+    # rule controller holds the squad near the annulus (rho ~64 m, reward ~ -38, no collisions).
+    assert rule["reward_mean"] > zero["reward_mean"] + 500 and rule["reward_mean"] > -50
+    assert 40 <= rule["mean_rho_mean"] <= 80 and zero["mean_rho_mean"] > 300
     assert rule["collision_rate_mean"] <= zero["collision_rate_mean"] + 0.05
 
 
@@ -136,7 +142,18 @@ def test_evaluate_cli_json_schema(tmp_path, capsys):
     assert [r["followers"] for r in doc["results"]] == [3, 5]
     keys = {"followers", "episodes", "steps", "reward_mean", "reward_var", "collision_rate_mean", "collision_rate_var"}
     assert keys <= set(doc["results"][0])
-    assert doc["results"] == evaluate_table(rule_controller(), [3, 5], 4, 10, 2)
+    for row in doc["results"]:  # recomputed here from the environment's own rewards
+        n = row["followers"]
+        sc = ScenarioConfig(min_followers=n, max_followers=n, max_steps=10)
+        env, act = FlockEnv(4, SimConfig(), sc, RewardConfig(), seed=2), rule_controller()
+        obs, total = env.reset(), torch.zeros(4, dtype=torch.float64)
+        for _ in range(10):
+            res = env.step(act(obs))
+            total += res.reward.total.double().sum(1)
+            obs = res.obs
+        per_flock = total / (n * 10)  # eq. (9): every follower flies all 10 steps
+        assert row["reward_mean"] == pytest.approx(float(per_flock.mean()), rel=1e-6)
+        assert row["reward_var"] == pytest.approx(float(per_flock.var()), rel=1e-5)
     assert "| 3 | 4 | 10 |" in capsys.readouterr().out
 
 

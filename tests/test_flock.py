@@ -124,15 +124,18 @@ def test_random_leader_setpoints_within_bounds():
     cfg = SimConfig()
     f = Flock(256, seed=0)
     f.reset()
+    moved = []
     for _ in range(30):
+        phi, v = f.leader_state[:, PHI].clone(), f.leader_state[:, V].clone()
         f.step(torch.zeros(256, 10, 2))
-        sp = f.leader_setpoint
+        sp = f.leader_setpoint  # flown during this step, chosen from the state before it
         assert float(sp[:, 0].abs().max()) <= cfg.roll_bound + 1e-6
         assert float(sp[:, 1].min()) >= cfg.v_min and float(sp[:, 1].max()) <= cfg.v_max
-        # eq. (4): the leader's roll setpoint moves at most pi/18 from its current roll
-    lead_phi = f.leader_state[:, PHI]
-    nxt = LEADERS["random"]().setpoints(f)
-    assert float((nxt[:, 0] - lead_phi).abs().max()) <= math.pi / 18 + 1e-6
+        # eqs. (4)-(5) at every step: the setpoints move at most pi/18 rad and 1 m/s from the state
+        assert float((sp[:, 0] - phi).abs().max()) <= math.pi / 18 + 1e-6
+        assert float((sp[:, 1] - v).abs().max()) <= 1.0 + 1e-5
+        moved.append(float((sp[:, 0] - phi).abs().max()))
+    assert min(moved) > 0.9 * math.pi / 18  # the bound is reached: uniform actions over the whole box
 
 
 def test_schedule_leader_and_registry():

@@ -205,14 +205,20 @@ def test_bad_net_config(kwargs, field):
         NetConfig(**kwargs)
 
 
-def test_semp_output_is_64_dim_and_counts_printed(capsys):
+def test_parameter_counts_match_a_hand_count():
+    """Counts from the layer widths of Figs. 2-3 and NetConfig's defaults, worked by hand."""
     from fwflock.nets import parameter_count
 
-    assert isinstance(_emb("semp"), SEMP) and _emb("semp").out_dim == 64
-    for name in NAMES:
+    def dense(i, o):
+        return i * o + o
+
+    conv = dense(5, 64) + dense(64, 64)  # Conv1 (kernel = len(s_j^o) = 5), Conv2 (kernel = 64 filters)
+    se = dense(64, 64 // 4) + dense(64 // 4, 64)  # squeeze-excitation, reduction 4
+    lstm = 4 * 64 * (5 + 64) + 2 * 4 * 64  # four gates; input and hidden weights, two biases as nn.LSTM
+    trunk = dense(9, 64) + dense(64 + 64, 256) + dense(256, 128) + dense(128, 64)  # s^e layer, 3 dense
+    for name, emb in (("semp", conv + 2 * se), ("cnnmp", conv), ("lstm", lstm)):
         a, c = Actor(NetConfig(embedding=name)), Critic(NetConfig(embedding=name))
-        print(
-            f"{name}: embedding {parameter_count(a.embedding)}, actor {parameter_count(a)}, critic {parameter_count(c)}"
-        )
-    out = capsys.readouterr().out
-    assert all(n in out for n in NAMES)
+        assert parameter_count(a.embedding) == emb, name
+        assert parameter_count(a) == emb + trunk + dense(64, 2), name  # tanh head (a_r, a_v)
+        assert parameter_count(c) == emb + trunk + dense(64, 1), name  # linear head V(s)
+    assert isinstance(_emb("semp"), SEMP) and _emb("semp").out_dim == 64
