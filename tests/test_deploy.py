@@ -36,3 +36,12 @@ def test_export_cli_reports_parity(tmp_path, capsys):
     pol = save_policy(tmp_path / "p.safetensors", actor.state_dict(), actor.cfg, SimConfig(), RewardConfig(), {})
     assert main(["export", "--checkpoint", str(pol), "--out", str(tmp_path / "p.onnx")]) == 0
     assert "max |onnx - torch|" in capsys.readouterr().out
+
+
+def test_onnx_actor_refuses_more_neighbours_than_it_was_exported_for(tmp_path):
+    from fwflock.config import ConfigError
+
+    path = export_onnx(Actor(), tmp_path / "a.onnx", others=3)
+    actor = OnnxActor(path)
+    with pytest.raises(ConfigError, match="at most 3 other followers"):
+        actor(torch.zeros(1, 9), torch.zeros(1, 4, 5), torch.ones(1, 4, dtype=torch.bool))

@@ -193,3 +193,49 @@ def test_shipped_policy_loads_by_name_and_flies(name):
     assert pol.info["preset"] == "paper" and pol.info["episodes"] >= 1
     res = evaluate_policy(pol.actor, 4, episodes=2, steps=5, seed=0, sim=pol.sim, reward=pol.reward)
     assert torch.isfinite(res.reward).all()
+
+
+def test_load_policy_refuses_a_wrong_architecture_and_bad_metadata(tmp_path):
+    from safetensors.torch import save_file
+
+    torch.manual_seed(1)
+    actor = Actor(NetConfig(embedding="cnnmp"))
+    wrong = save_policy(tmp_path / "w.safetensors", actor.state_dict(), NetConfig(), SimConfig(), RewardConfig(), {})
+    with pytest.raises(CheckpointError, match="does not fit a semp actor"):
+        load_policy(wrong)  # cnnmp weights under a semp header
+    meta = {"format": "fwflock-policy-1", "net": "{not json", "sim": "{}", "reward": "{}"}
+    save_file({k: v.contiguous() for k, v in actor.state_dict().items()}, str(tmp_path / "m.safetensors"), meta)
+    with pytest.raises(CheckpointError, match="unreadable policy metadata"):
+        load_policy(tmp_path / "m.safetensors")
+
+
+@pytest.mark.parametrize("leader", ["random", "path", "mixture", "s_turns"])
+def test_every_method_gets_the_same_flocks_and_leader_paths_for_a_seed(leader):
+    """The pairing behind every side-by-side table: what the followers do never changes the leader's
+    path, the disturbances or who joins, so two controllers fly the same test flocks."""
+    sc = ScenarioConfig(min_followers=5, max_followers=5, max_steps=50, leader=leader)
+    tracks = []
+    for ctrl in (rule_controller(), lambda obs: torch.full((*obs.s_e.shape[:2], 2), 0.1)):
+        env = FlockEnv(8, SimConfig(), sc, RewardConfig(), seed=123)
+        obs, lead = env.reset(), []
+        first = env.flock.follower_state.clone()
+        for _ in range(50):
+            obs = env.step(ctrl(obs)).obs
+            lead.append(env.flock.leader_state.clone())
+        tracks.append((first, torch.stack(lead)))
+    torch.testing.assert_close(tracks[0][0], tracks[1][0], rtol=0, atol=0)  # the same initial flocks
+    torch.testing.assert_close(tracks[0][1], tracks[1][1], rtol=0, atol=0)  # the same leader paths
+
+
+def test_squad_with_the_straight_leader_flies_wings_level(tmp_path):
+    out = tmp_path / "sq"
+    args = ["squad", "--controller", "rule", "--leader", "straight", "--out", str(out), "--steps", "20"]
+    assert main([*args, "--join-at", "10", "--no-gif"]) == 0
+    with open(out / "trajectory.csv", newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["role"] == "leader"]
+    assert len(rows) == 21
+    assert max(abs(float(r["phi"])) for r in rows) < 1e-6  # wings level from start to end
+    assert (
+        len({r["v"] for r in rows[5:]}) == 1
+        or max(float(r["v"]) for r in rows) - min(float(r["v"]) for r in rows) < 1e-3
+    )

@@ -312,3 +312,34 @@ def test_near_penalty_is_added_inside_the_learner_only():
     assert PRESETS["paper"].near_penalty == 0.0 and PRESETS["robust"].near_penalty == 0.0
     with pytest.raises(ConfigError, match="near_penalty"):
         TrainConfig(near_penalty=-1.0)
+
+
+def test_older_run_configs_load_with_the_settings_they_were_trained_with():
+    st = Settings(["semp"], [0], "smoke", PRESETS["smoke"], SimConfig(), ScenarioConfig(), RewardConfig(), NetConfig())
+    d = st.to_json()
+    del d["train"]["sigma_units"], d["sim"]["leader_setpoint_obs"]  # as written before those fields existed
+    for k in ("leader_mixture", "path_min_bank", "path_max_bank", "snapshot_every"):
+        d["scenario"].pop(k, None)
+        d["train"].pop(k, None)
+    old = Settings.from_json(d)
+    assert old.train.sigma_units == "half_range" and old.sim.leader_setpoint_obs == "flown"
+    assert old.scenario.leader == "random" and old.train.snapshot_every == 0
+    new = Settings.from_json(st.to_json())
+    assert new.train.sigma_units == "absolute" and new.sim.leader_setpoint_obs == "coming"
+
+
+def test_cli_trains_several_embeddings_in_one_process_and_extends_a_run(tmp_path):
+    import csv as _csv
+
+    from fwflock.cli import main
+
+    out = tmp_path / "run"
+    args = ["train", "--preset", "smoke", "--embedding", "semp", "cnnmp", "--seeds", "0", "1", "--no-progress"]
+    assert main([*args, "--out", str(out)]) == 0
+    for run in ("semp__seed0", "semp__seed1", "cnnmp__seed0", "cnnmp__seed1"):
+        with open(out / run / "metrics.csv", newline="") as fh:
+            assert [int(r["episode"]) for r in _csv.DictReader(fh)][-1] == 6
+    assert main(["train", "--resume", str(out), "--episodes", "8", "--no-progress"]) == 0  # extend on CPU
+    with open(out / "semp__seed1" / "metrics.csv", newline="") as fh:
+        assert [int(r["episode"]) for r in _csv.DictReader(fh)][-2:] == [7, 8]
+    assert Trainer.resume(out, progress=False).episode == 8
