@@ -148,3 +148,36 @@ def test_response_fits_recover_known_parameters():
         assert abs(r[0]) < 1e-9 and abs(r[-1] - 1) < 1e-3
     row = {"parameter": "tau", "data": "d", "current": 1.0, "current_rms": 0.5, "fitted": tau, "fitted_rms": rms}
     assert "| tau | d | 1 |" in format_fit({"rows": [{**row, "per_step": [tau], "units": "m/s"}]})
+
+
+def test_highfi_cli_on_good_input(tmp_path, capsys):
+    """The three JSBSim commands as a user runs them: one flight, a batch, and the checks."""
+    one = tmp_path / "one"
+    assert main(["highfi", "--checkpoint", "rule", "--followers", "2", "--duration", "6", "--out", str(one)]) == 0
+    s = json.loads((one / "summary.json").read_text())
+    assert s["steps"] == 6 and math.isfinite(s["reward"]) and (one / "highfi.png").exists()
+    batch = tmp_path / "batch"
+    args = ["highfi", "--checkpoint", "rule", "--batch", "--followers", "2", "--duration", "5", "--seeds", "0", "1"]
+    args += ["--winds", "0", "3", "--turbulence", "none", "light", "--workers", "1", "--out", str(batch)]
+    assert main(args) == 0
+    doc = json.loads((batch / "batch.json").read_text())
+    assert [(r["turbulence"], r["wind_speed"]) for r in doc["rows"]] == [
+        ("none", 0.0), ("none", 3.0), ("light", 0.0), ("light", 3.0)
+    ]  # fmt: skip
+    for row in doc["rows"]:  # each row recomputed from its flights' own summaries
+        fl = [
+            f
+            for f in doc["flights"]
+            if (f["highfi"]["turbulence"], f["highfi"]["wind_speed"]) == (row["turbulence"], row["wind_speed"])
+        ]
+        assert len(fl) == row["flights"] == 2
+        for k in ("reward", "mean_rho", "min_distance"):
+            xs = np.array([f[k] for f in fl])
+            assert row[f"{k}_mean"] == pytest.approx(xs.mean()) and row[f"{k}_sd"] == pytest.approx(xs.std(ddof=1))
+            assert row[f"{k}_min"] == pytest.approx(xs.min()) and row[f"{k}_max"] == pytest.approx(xs.max())
+    assert "All 8 flights" in (batch / "batch.md").read_text()
+    assert main(["highfi", "--checkpoint", "rule", "--turbulence", "none", "light", "--out", str(one)]) == 2
+    chk = tmp_path / "chk"
+    assert main(["highfi-check", "--out", str(chk)]) == 0
+    checks = json.loads((chk / "checks.json").read_text())
+    assert {"trim", "steps", "turns"} <= set(checks) and (chk / "step_responses.png").exists()

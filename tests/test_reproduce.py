@@ -32,6 +32,19 @@ def _check_report(out, methods, seeds, episodes=2):
         (m, s) for m in methods for s in seeds
     )
     assert "semp (paper)" in (report / "table2.md").read_text()
+    # Every cell of table2.csv, recomputed here from the per-episode results.
+    import numpy as np
+
+    for row in rows:
+        mine = [r for r in runs if r["embedding"] == row["method"]]
+        for k in ("reward", "collision_rate"):
+            pooled = np.array([x for r in mine for x in r["eval"][row["followers"]][k]])
+            per_seed = np.array([np.mean(r["eval"][row["followers"]][k]) for r in mine])
+            assert float(row[f"{k}_mean"]) == pytest.approx(pooled.mean(), rel=1e-9, abs=1e-12)
+            var = pooled.var(ddof=1) if pooled.size > 1 else 0.0
+            assert float(row[f"{k}_var"]) == pytest.approx(var, rel=1e-9, abs=1e-12)
+            sd = per_seed.std(ddof=1) if per_seed.size > 1 else 0.0
+            assert float(row[f"{k}_seed_sd"]) == pytest.approx(sd, rel=1e-9, abs=1e-12)
     # Each run's curve and policy come back with its result (a Ray worker's disk is not the driver's).
     from fwflock.eval.policy import load_policy
 

@@ -395,11 +395,14 @@ def _highfi_config(args: argparse.Namespace):
     from fwflock.config import HighFiConfig
 
     kw = {"followers": args.followers, "duration": args.duration, "wind_speed": args.wind_speed}
-    kw.update(wind_from=args.wind_from, turbulence=args.turbulence)
+    if len(args.turbulence) > 1 and not args.batch:
+        raise ConfigError("--turbulence takes one level for a single flight (several only with --batch)")
+    kw.update(wind_from=args.wind_from, turbulence=args.turbulence[0])
     return HighFiConfig(**kw)
 
 
 def _cmd_highfi(args: argparse.Namespace) -> int:
+    from fwflock.config import HighFiConfig
     from fwflock.eval.policy import load_policy
     from fwflock.highfi.run import run_batch, run_flight
 
@@ -409,7 +412,11 @@ def _cmd_highfi(args: argparse.Namespace) -> int:
     if args.batch:
         if args.workers < 1:
             raise ConfigError(f"--workers must be >= 1 (got {args.workers})")
-        run_batch(args.checkpoint, args.out, cfg, args.seeds, args.winds, args.onnx, args.workers)
+        for level in args.turbulence:
+            HighFiConfig(turbulence=level)  # one line naming the field for a bad level
+        run_batch(
+            args.checkpoint, args.out, cfg, args.seeds, args.winds, args.onnx, args.workers, turbulences=args.turbulence
+        )
         print(f"batch: {Path(args.out) / 'batch.md'}")
         return 0
     summary = run_flight(args.checkpoint, args.out, cfg, args.seed, args.onnx)
@@ -598,7 +605,9 @@ def build_parser() -> argparse.ArgumentParser:
     hf.add_argument("--duration", type=float, default=200.0, help="flight time [s]")
     hf.add_argument("--wind-speed", type=float, default=0.0, help="steady wind [m/s]")
     hf.add_argument("--wind-from", type=float, default=270.0, help="direction the wind blows from [deg]")
-    hf.add_argument("--turbulence", default="none", help="none, light, moderate, severe (Dryden)")
+    hf.add_argument(
+        "--turbulence", nargs="+", default=["none"], help="none, light, moderate, severe (Dryden); several with --batch"
+    )
     hf.add_argument("--onnx", action="store_true", help="run the followers' policy on ONNX Runtime")
     hf.add_argument("--batch", action="store_true", help="fly every --seeds x --winds and report the spread")
     hf.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds for --batch")

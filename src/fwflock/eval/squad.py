@@ -33,17 +33,20 @@ def fly_squad(
 
 
 def flight_summary(flight: Flight, reward: RewardConfig | None = None) -> dict[str, float | int]:
-    """Mean rho, the fraction of follower-steps in [d1, d2], the closest approach, and collisions.
+    """Mean rho, the fraction of follower-steps in [d1, d2], the closest approach, collisions, and
+    the reward (eq. 9 over the flight's follower-steps).
 
-    Every quantity is over the recorded steps 0..T and the followers active at each step, so it can
-    be recomputed from ``trajectory.csv`` alone (a test does).
+    Every quantity but the reward is over the recorded steps 0..T and the followers active at each
+    step, so it can be recomputed from ``trajectory.csv`` alone (a test does).
     """
     reward = reward or RewardConfig()
     rho = flight.rho()[flight.active]  # active follower-steps
     d, pair = flight.pair_distances()
     gap = flight.min_gap()
+    acted = flight.active[1:]  # the followers that flew each step, whose reward eq. (8) is
     return {
         "steps": int(flight.steps),
+        "reward": float(flight.reward[acted].mean()) if acted.any() else math.nan,
         "followers_at_start": int(flight.active[0].sum()),
         "followers_at_end": int(flight.active[-1].sum()),
         "mean_rho": float(rho.mean()) if rho.size else math.nan,

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -90,36 +91,40 @@ def run_batch(
     onnx: bool = False,
     workers: int = 2,
     log=print,
+    turbulences: list[str] | None = None,
 ) -> Path:
-    """Every (seed, wind speed) flight, then the summary's mean and spread per wind speed."""
+    """Every (turbulence, wind speed, seed) flight, then the summary's mean and spread per
+    (turbulence, wind speed). ``turbulences`` defaults to ``[cfg.turbulence]``."""
     import multiprocessing as mp
 
     out = Path(out)
+    turbulences = turbulences or [cfg.turbulence]
     specs = [
         {
             "checkpoint": checkpoint,
-            "out": str(out / f"wind{w:g}-seed{s}"),
-            "cfg": dataclasses.asdict(dataclasses.replace(cfg, wind_speed=w)),
+            "out": str(out / f"{tb}-wind{w:g}-seed{s}"),
+            "cfg": dataclasses.asdict(dataclasses.replace(cfg, wind_speed=w, turbulence=tb)),
             "seed": s,
             "onnx": onnx,
         }
+        for tb in turbulences
         for w in winds
         for s in seeds
     ]
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
         results = list(pool.map(_batch_job, specs))
-    keys = ("mean_rho", "fraction_in_annulus", "min_distance", "collisions", "real_time_factor")
+    keys = ("reward", "mean_rho", "fraction_in_annulus", "min_distance", "collisions", "real_time_factor")
     lines = [
-        f"# JSBSim transfer batch: {len(seeds)} seeds x wind speeds {winds}, turbulence {cfg.turbulence}",
+        f"# JSBSim transfer batch: {len(seeds)} seeds x wind speeds {winds} x turbulence {turbulences}",
         "",
-        "| wind [m/s] | flights | " + " | ".join(keys) + " |",
-        "|---" * (len(keys) + 2) + "|",
+        "| turbulence | wind [m/s] | flights | " + " | ".join(keys) + " |",
+        "|---" * (len(keys) + 3) + "|",
     ]
     rows = []
-    for w in winds:
-        rs = [r for r, sp in zip(results, specs) if sp["cfg"]["wind_speed"] == w]
+    for tb, w in ((tb, w) for tb in turbulences for w in winds):
+        rs = [r for r, sp in zip(results, specs) if sp["cfg"]["wind_speed"] == w and sp["cfg"]["turbulence"] == tb]
         cells = []
-        row: dict[str, Any] = {"wind_speed": w, "flights": len(rs)}
+        row: dict[str, Any] = {"turbulence": tb, "wind_speed": w, "flights": len(rs)}
         for k in keys:
             xs = np.array([float(r[k]) for r in rs])
             xs = xs[np.isfinite(xs)]  # min_distance is NaN with a single follower
@@ -131,7 +136,15 @@ def run_batch(
             row[f"{k}_mean"], row[f"{k}_sd"], row[f"{k}_min"], row[f"{k}_max"] = m, sd, lo, hi
             cells.append(f"{m:.3g} ± {sd:.2g} [{lo:.3g}, {hi:.3g}]")
         rows.append(row)
-        lines.append(f"| {w:g} | {len(rs)} | " + " | ".join(cells) + " |")
+        lines.append(f"| {tb} | {w:g} | {len(rs)} | " + " | ".join(cells) + " |")
+    gaps = [float(r["min_distance"]) for r in results if math.isfinite(float(r["min_distance"]))]
+    lines += [
+        "",
+        f"All {len(results)} flights: closest pair {min(gaps, default=math.nan):.3g} m; flights with a pair "
+        f"closer than {results[0]['collision_distance']:g} m: {sum(int(r['collisions']) > 0 for r in results)}; "
+        f"mean reward {float(np.mean([r['reward'] for r in results])):.2f}; "
+        f"mean rho {float(np.mean([r['mean_rho'] for r in results])):.1f} m.",
+    ]
     (out / "batch.json").write_text(json.dumps({"rows": rows, "flights": results}, indent=2))
     (out / "batch.md").write_text("\n".join(lines) + "\n")
     log("\n".join(lines))
