@@ -1,0 +1,42 @@
+"""The shipped policies: each must fly far better than any constant action, on held-out flocks.
+
+Replacing a file with an untrained actor, a constant-action policy or a clearly worse training
+run fails here. Flocks: n = 6, 30 flocks x 120 steps, seed 777 (not used by the docs' tables).
+"""
+
+import itertools
+import math
+
+import pytest
+import torch
+
+from fwflock.eval.evaluate import evaluate_policy
+from fwflock.eval.policy import SHIPPED, load_policy
+
+N, FLOCKS, STEPS, SEED = 6, 30, 120, 777
+
+
+def _constant(a_r: float, a_v: float):
+    def act(obs):
+        return torch.tensor([a_r, a_v]).expand(*obs.s_e.shape[:2], 2) * obs.ego_mask[..., None]
+
+    return act
+
+
+@pytest.fixture(scope="module")
+def best_constant() -> float:
+    """The best of a grid of constant actions on the same flocks (a policy that ignores the state)."""
+    grid = itertools.product([k * math.pi / 36 for k in (-2, -1, 0, 1, 2)], (-1.0, 0.0, 1.0))
+    return max(float(evaluate_policy(_constant(r, v), N, FLOCKS, STEPS, SEED).reward.mean()) for r, v in grid)
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in SHIPPED.glob("*.safetensors")))
+def test_shipped_policy_beats_any_constant_action_and_rarely_collides(name, best_constant):
+    pol = load_policy(name)
+    res = evaluate_policy(pol.actor, N, FLOCKS, STEPS, SEED, pol.sim, pol.reward)
+    reward, coll = float(res.reward.mean()), float(res.collision_rate.mean())
+    # Today's files: -21 to -44 per follower-step, against about -256 for the best constant action
+    # and -785 for a = 0; collision rates 0.02-0.19 %.
+    assert reward > best_constant + 150 and reward > -70, f"{name}: {reward:.1f} (best constant {best_constant:.1f})"
+    assert coll < 0.5, f"{name}: collision rate {coll:.3f} %"
+    assert float(res.mean_rho.mean()) < 110, name
