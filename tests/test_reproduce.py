@@ -103,3 +103,18 @@ def test_sigterm_stops_the_whole_reproduction(tmp_path):
         assert 0 < load_checkpoint(d / "checkpoint.safetensors")["meta"]["episode"] < 1_000_000
     assert not (out / "train" / "semp-seed2").exists() and not (out / "train" / "semp-seed3").exists()
     assert not (out / "train" / ".stop").exists()
+
+
+def test_reproduce_resumes_half_finished_runs_and_restarts_runs_killed_before_a_checkpoint(tmp_path):
+    out = tmp_path / "rep"
+    quiet = {"log": lambda *_: None, "workers": 1}
+    reproduce(out, "micro", ("semp",), (0,), episodes=2, **quiet)  # a run stopped half-way, as far as 4 goes
+    killed = out / "train" / "cnnmp-seed0"
+    killed.mkdir(parents=True)
+    (killed / "config.json").write_text("{}")  # created, then killed before its first checkpoint
+    reproduce(out, "micro", ("semp", "cnnmp"), (0,), episodes=4, **quiet)
+    for run in ("semp-seed0/semp__seed0", "cnnmp-seed0/cnnmp__seed0"):
+        with open(out / "train" / run / "metrics.csv", newline="") as fh:
+            assert [int(r["episode"]) for r in csv.DictReader(fh)] == [1, 2, 3, 4]  # one run, no restart
+    ck = load_checkpoint(out / "train" / "semp-seed0" / "checkpoint.safetensors")
+    assert int(ck["meta"]["episode"]) == 4 and int(ck["meta"]["global_step"]) == 4 * 10  # smoke: 10 steps
