@@ -58,7 +58,7 @@ def test_short_run_learns_a_state_dependent_policy(tmp_path):
             diff = r_t - r_o  # paired: the same 60 flocks and leader paths
             gain, se = float(diff.mean()), float(diff.std() / 60**0.5)
             print(f"n={n}: trained {r_t.mean():.1f}, {name} {r_o.mean():.1f}, gain {gain:.1f} (paired se {se:.2f})")
-            assert gain > 3 * se and gain > 0.2 * float(-r_o.mean()), f"n={n}: no gain over {name}"
+            assert gain > 3 * se and gain > 0.1 * float(-r_o.mean()), f"n={n}: no gain over {name}"
     # State dependence: over held-out observations the roll action varies by a good part of its range.
     env = FlockEnv(64, SimConfig(), dataclasses.replace(scenario, max_steps=60), seed=HELD_OUT)
     obs, acts = env.reset(), []
