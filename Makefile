@@ -35,11 +35,11 @@ format: install
 	$(BIN)/ruff check --fix src tests benchmarks experiments
 
 test: lint
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -rs
 
 # The checks kept out of the default run (a few minutes; CI runs them after `make test`).
 test-slow: install
-	$(BIN)/python -m pytest -q -m slow
+	$(BIN)/python -m pytest -q -rs -m slow
 
 bench: install
 	$(BIN)/python benchmarks/sim_throughput.py
