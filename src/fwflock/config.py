@@ -64,9 +64,9 @@ class SimConfig:
     v_max: float = 18.0
     """Maximum airspeed setpoint v_max [m/s], eq. (5). *Table I*."""
     max_roll_action: float = math.pi / 18
-    """Roll action bound: a_r in [-max_roll_action, max_roll_action] [rad]. Sec. II-C-2."""
+    """Roll action bound [rad]: a_r in [-max_roll_action, max_roll_action]. Sec. II-C-2."""
     max_speed_action: float = 1.0
-    """Speed action bound: a_v in [-max_speed_action, max_speed_action] [m/s]. Sec. II-C-2."""
+    """Speed action bound [m/s]: a_v in [-max_speed_action, max_speed_action]. Sec. II-C-2."""
     clip_actions: bool = True
     """Clip actions into the action box before eqs. (4)-(5); if False, out-of-box actions raise."""
     dtype: str = "float32"
@@ -140,7 +140,7 @@ class ScenarioConfig:
     path_speed_max: float = 18.0
     """Highest airspeed setpoint of a path [m/s], at most v_max. Ours."""
     init_radius_min: float = 100.0
-    """Followers start at a distance from the leader drawn uniformly from [min, max] [m]. Ours."""
+    """Followers start at a distance [m] from the leader drawn uniformly from [min, max]. Ours."""
     init_radius_max: float = 150.0
     """See ``init_radius_min`` [m]. Ours."""
     init_heading_spread: float = math.pi / 6
@@ -148,7 +148,7 @@ class ScenarioConfig:
     init_min_separation: float = 20.0
     """Minimum pairwise distance between followers at spawn [m] (best effort if crowded). Ours."""
     init_speed_min: float = 12.0
-    """Initial airspeeds (leader and followers) are uniform in [min, max] [m/s]. Ours."""
+    """Initial airspeeds [m/s] (leader and followers) are uniform in [min, max]. Ours."""
     init_speed_max: float = 18.0
     """See ``init_speed_min`` [m/s]. Ours."""
     spawn_candidates: int = 32
