@@ -132,7 +132,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 raise ConfigError("--out is required (or --resume RUN_DIR)")
             args.embedding = args.embedding or ["semp"]
             args.seeds = args.seeds if args.seeds is not None else [0]
-            args.preset = args.preset or "paper"
+            args.preset = args.preset or "robust"
             if args.preset not in PRESETS:
                 raise ConfigError(f"--preset must be one of {sorted(PRESETS)} (got {args.preset!r})")
             train_fields = {f.name for f in dataclasses.fields(TrainConfig)}
@@ -191,7 +191,7 @@ def _policy_source(args: argparse.Namespace):
         from fwflock.eval.policy import load_policy
 
         pol = load_policy(args.checkpoint)
-        return as_controller(pol.actor), pol.sim, pol.reward, f"{pol.net.embedding} policy {pol.source}"
+        return as_controller(pol.actor), pol.sim, pol.reward, f"{pol.name}, {pol.net.embedding}"
     from fwflock.eval.evaluate import as_controller
     from fwflock.eval.rule import rule_controller
 
@@ -517,10 +517,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     train.add_argument(
         "--preset",
-        help="paper (default; Algorithm 1 as published), scaled (the same with rewards x 0.01: it learns), "
-        "robust (scaled behind a mix of the random leader and random paths, squads of 3-20: the shipped "
-        "setting), fast (paper with batch 256 every 4 steps), scaled_fast (scaled with batch 256 every 4 steps), "
-        "quick, smoke",
+        help="robust (default, the shipped setting: scaled behind a mix of the paper's random leader and random "
+        "pre-planned paths, squads of 3-20), paper (Algorithm 1 and Table I as published, literally; with the raw "
+        "rewards its critic collapses here and it does not learn), scaled (paper with rewards x 0.01 inside the "
+        "learner: it learns), fast (paper with batch 256 every 4 steps), scaled_fast (scaled with batch 256 every "
+        "4 steps), quick, smoke",
     )
     train.add_argument("--episodes", type=int, help="override the preset's number of episodes M")
     train.add_argument("--out", help="run folder (config, checkpoint, logs, weights)")

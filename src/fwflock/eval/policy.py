@@ -38,6 +38,18 @@ class Policy:
     info: dict[str, Any]
     source: Path
 
+    @property
+    def name(self) -> str:
+        """A short name for titles and tables: ``semp (shipped)``, a run's name, or the file's stem."""
+        src = self.source.resolve()
+        if src.parent == SHIPPED.resolve():
+            return f"{src.stem} (shipped)"
+        if src.name == "actor.safetensors":
+            return src.parent.name  # semp__seed0
+        if src.parent.name == "snapshots":
+            return f"{src.parent.parent.name} {src.stem.removeprefix('actor_')}"
+        return src.stem
+
 
 def save_policy(
     path: str | Path,

@@ -36,10 +36,10 @@ def _actor(checkpoint: str, onnx: bool, out: Path):
 
     pol = load_policy(checkpoint)
     if not onnx:
-        return pol.actor, pol.sim, pol.reward, f"{pol.net.embedding} policy"
+        return pol.actor, pol.sim, pol.reward, pol.name
     from fwflock.deploy import OnnxActor, export_onnx
 
-    return OnnxActor(export_onnx(pol.actor, out / "actor.onnx")), pol.sim, pol.reward, f"{pol.net.embedding} (ONNX)"
+    return OnnxActor(export_onnx(pol.actor, out / "actor.onnx")), pol.sim, pol.reward, f"{pol.name} (ONNX)"
 
 
 def run_flight(checkpoint: str, out: str | Path, cfg: HighFiConfig, seed: int = 0, onnx: bool = False) -> dict:
