@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 TORCH_PIN ?= torch==2.13.0
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test test-slow docs lint format bench clean
+.PHONY: install demo test test-slow docs figures lint format bench clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -19,12 +19,14 @@ $(STAMP): pyproject.toml | $(BIN)/python
 
 install: $(STAMP)
 
-# The main job, with the shipped SEMP policy: the dynamic-squad test (Fig. 5), then a reduced
-# Table II (n = 4, 6, 8, 10; 50 test flocks each) beside the rule-based reference controller.
+# The main job, with the shipped SEMP policy: the dynamic-squad test (Fig. 5), a reduced Table II
+# (n = 4, 6, 8, 10; 50 test flocks each) and the leader suite, beside the rule-based reference controller.
 demo: install
 	$(BIN)/fwflock squad --checkpoint semp --out runs/demo/squad
-	$(BIN)/fwflock evaluate --checkpoint semp --episodes 50 --json runs/demo/table2_semp.json
-	$(BIN)/fwflock evaluate --controller rule --episodes 50 --json runs/demo/table2_rule.json
+	$(BIN)/fwflock compare --checkpoint rule semp --leader random --followers 4 6 8 10 --episodes 50 \
+		--json runs/demo/table2.json
+	$(BIN)/fwflock compare --checkpoint rule semp --leader suite --followers 6 --episodes 20 \
+		--json runs/demo/suite.json
 
 lint: install
 	$(BIN)/ruff check src tests benchmarks experiments
@@ -40,6 +42,11 @@ test: lint
 # The checks kept out of the default run (a few minutes; CI runs them after `make test`).
 test-slow: install
 	$(BIN)/python -m pytest -q -rs -m slow
+
+# The README's picture: the dynamic-squad test (Fig. 5) flown by the shipped SEMP policy.
+figures: install
+	$(BIN)/fwflock squad --checkpoint semp --out runs/figures/squad --no-gif
+	mkdir -p docs/img && cp runs/figures/squad/squad.png docs/img/squad.png
 
 # The manual (docs/, MkDocs): a strict build, so a broken link or a missing page fails.
 docs: install
