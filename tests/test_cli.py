@@ -47,3 +47,50 @@ def test_nets_lists_parameter_counts(capsys):
     for name in ("semp", "cnnmp", "lstm", "sa"):
         assert f"| {name} |" in out
     assert main(["nets", "--embedding", "gru"]) == 2
+
+
+def _out_cases(tmp_path):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    return {
+        "a file where a folder is expected": str(a_file),
+        "a parent that is a file": str(a_file / "sub"),
+        "/proc": "/proc/fwflock-out",
+    }
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["fly", "--steps", "2"],
+        ["train", "--preset", "smoke", "--no-progress"],
+        ["squad", "--controller", "rule", "--steps", "2", "--no-gif"],
+        ["reproduce", "--preset", "micro"],
+        ["highfi", "--checkpoint", "rule", "--duration", "2"],
+        ["highfi-check"],
+        ["highfi-fit"],
+    ],
+)
+def test_output_folders_that_cannot_be_written_exit_2_before_any_work(argv, tmp_path, capsys):
+    for case, out in _out_cases(tmp_path).items():
+        assert main([*argv, "--out", out]) == 2, case
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--out" in err[0] and "cannot be written" in err[0], (case, err)
+
+
+@pytest.mark.parametrize(
+    "argv, flag",
+    [
+        (["package-policy", "somerun"], "--out"),
+        (["export", "--checkpoint", "semp"], "--out"),
+        (["evaluate", "--controller", "zero", "--episodes", "1", "--steps", "1"], "--json"),
+        (["compare", "--checkpoint", "rule", "--episodes", "1", "--steps", "1"], "--json"),
+    ],
+)
+def test_output_files_that_cannot_be_written_exit_2(argv, flag, tmp_path, capsys):
+    cases = {**_out_cases(tmp_path), "a folder where a file is expected": str(tmp_path)}
+    cases.pop("a file where a folder is expected")
+    for case, out in cases.items():
+        assert main([*argv, flag, out]) == 2, case
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and flag in err[0], (case, err)

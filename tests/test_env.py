@@ -47,7 +47,9 @@ def test_layout_helpers_keep_values():
     assert torch.equal(s, t) and s.stride()[0] == 1
 
 
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device: skipped, none here (torch.cuda.is_available() is False)")
+@pytest.mark.skipif(
+    not torch.cuda.is_available(), reason="needs a CUDA device; none here (torch.cuda.is_available() is False)"
+)
 def test_cuda_rollout_is_deterministic_and_stays_on_device():
     def run():
         env = FlockEnv(64, seed=1, device="cuda")

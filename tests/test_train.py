@@ -173,7 +173,9 @@ def test_nan_stops_the_run_naming_the_step_and_keeps_the_checkpoint(tmp_path):
     assert all(bool(torch.isfinite(p).all()) for p in good.groups[0].learner.actor.parameters())
 
 
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device: skipped, none here (torch.cuda.is_available() is False)")
+@pytest.mark.skipif(
+    not torch.cuda.is_available(), reason="needs a CUDA device; none here (torch.cuda.is_available() is False)"
+)
 def test_smoke_run_on_cuda_resumes(tmp_path):
     st = _settings(episodes=4)
     st.device = "cuda"

@@ -259,6 +259,25 @@ def _writable(path_str: str, flag: str) -> Path:
     return path
 
 
+def _writable_dir(path_str: str, flag: str) -> Path:
+    """An output folder that exists or can be made, and can be written to; else one line, exit 2."""
+    import tempfile
+
+    path = Path(path_str)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as e:
+        raise ConfigError(f"{flag} {path} cannot be written as a folder ({e.strerror or e})") from e
+    return path
+
+
+# Commands whose --out is a folder, and those whose --out is a file: checked before any work starts.
+OUT_FOLDERS = ("fly", "train", "squad", "reproduce", "highfi", "highfi-check", "highfi-fit")
+OUT_FILES = ("package-policy", "export")
+
+
 def _cmd_compare(args: argparse.Namespace) -> int:
     import torch
 
@@ -635,6 +654,11 @@ def main(argv: list[str] | None = None) -> int:
     from fwflock.train.checkpoint import CheckpointError
 
     try:
+        if getattr(args, "out", None) is not None:
+            if args.command in OUT_FOLDERS:
+                _writable_dir(args.out, "--out")
+            elif args.command in OUT_FILES:
+                _writable(args.out, "--out")
         return args.func(args)
     except (ConfigError, CheckpointError) as e:
         print(f"fwflock: error: {e}", file=sys.stderr)
