@@ -201,18 +201,10 @@ def _policy_source(args: argparse.Namespace):
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    import torch
 
     from fwflock.eval.evaluate import evaluate_table, format_table
 
-    if not args.followers or min(args.followers) < 1:
-        raise ConfigError(f"--followers must be integers >= 1 (got {args.followers})")
-    for flag, val in (("--episodes", args.episodes), ("--steps", args.steps)):
-        if val < 1:
-            raise ConfigError(f"{flag} must be >= 1 (got {val})")
-    torch.set_num_threads(args.threads)
-    leaders = _leaders(args.leader)
-    path = _writable(args.json, "--json") if args.json else None
+    leaders, path = _evaluation_args(args)
     ctrl, sim, reward, what = _policy_source(args)
     rows = evaluate_table(ctrl, args.followers, args.episodes, args.steps, args.seed, sim, reward, leaders)
     print(f"# {what}; seed {args.seed}; deterministic actions; mean ± std over episodes")
@@ -227,6 +219,19 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         path.write_text(json.dumps(doc, indent=2))
         print(f"json: {path}")
     return 0
+
+
+def _evaluation_args(args: argparse.Namespace) -> tuple[tuple[str, ...], Path | None]:
+    """Check evaluate's and compare's shared options; returns (leaders, --json path or None)."""
+    import torch
+
+    if not args.followers or min(args.followers) < 1:
+        raise ConfigError(f"--followers must be integers >= 1 (got {args.followers})")
+    for flag, val in (("--episodes", args.episodes), ("--steps", args.steps)):
+        if val < 1:
+            raise ConfigError(f"{flag} must be >= 1 (got {val})")
+    torch.set_num_threads(args.threads)
+    return _leaders(args.leader), (_writable(args.json, "--json") if args.json else None)
 
 
 def _leaders(names: list[str], suite: bool = True) -> tuple[str, ...]:
@@ -279,21 +284,13 @@ OUT_FILES = ("package-policy", "export")
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    import torch
 
     from fwflock.config import RewardConfig, SimConfig
     from fwflock.eval.evaluate import as_controller, evaluate_table, format_comparison
     from fwflock.eval.policy import SHIPPED, load_policy
     from fwflock.eval.rule import rule_controller
 
-    if not args.followers or min(args.followers) < 1:
-        raise ConfigError(f"--followers must be integers >= 1 (got {args.followers})")
-    for flag, val in (("--episodes", args.episodes), ("--steps", args.steps)):
-        if val < 1:
-            raise ConfigError(f"{flag} must be >= 1 (got {val})")
-    torch.set_num_threads(args.threads)
-    leaders = _leaders(args.leader)
-    path = _writable(args.json, "--json") if args.json else None
+    leaders, path = _evaluation_args(args)
     names = args.checkpoint or ["rule", *sorted(p.stem for p in SHIPPED.glob("*.safetensors"))]
     sources = {}
     for name in names:  # load every policy first, so that a bad one fails before any work
