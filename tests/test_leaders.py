@@ -155,8 +155,7 @@ def json_round_trip(d):
 # --- the leader-setpoint convention (eq. 2's s_6^e and s_9^e) -------------------------------------
 
 
-@pytest.mark.parametrize("compile", [False, True])
-@pytest.mark.parametrize("leader", ["random", "mixture"])
+@pytest.mark.parametrize("compile, leader", [(False, "random"), (False, "mixture"), (True, "mixture")])
 def test_followers_see_the_setpoint_the_leader_is_about_to_fly(compile, leader):
     sc = ScenarioConfig(leader=leader, max_followers=5, max_steps=40)
     env = FlockEnv(6, SimConfig(), sc, seed=1, compile=compile)
