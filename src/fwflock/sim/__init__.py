@@ -8,11 +8,15 @@ from fwflock.sim.kinematics import (
     wrap_angle,
 )
 from fwflock.sim.leaders import (
+    LEADER_SUITE,
     LEADERS,
     Leader,
+    MixtureLeader,
+    PathLeader,
     RandomLeader,
     ScheduleLeader,
     StraightLeader,
+    TableLeader,
     make_leader,
     register_leader,
 )
@@ -20,14 +24,18 @@ from fwflock.sim.scenarios import join_schedule
 
 __all__ = [
     "LEADERS",
+    "LEADER_SUITE",
     "NEVER",
     "FixedWingKinematics",
     "Flock",
     "Leader",
     "Membership",
+    "MixtureLeader",
+    "PathLeader",
     "RandomLeader",
     "ScheduleLeader",
     "StraightLeader",
+    "TableLeader",
     "action_bounds",
     "action_to_setpoint",
     "join_schedule",
