@@ -162,6 +162,8 @@ def package_run(run: str | Path, out: str | Path) -> Path:
 
     pol = load_policy(run)
     run_dir = pol.source.parent
+    if run_dir.name == "snapshots":  # RUN/snapshots/actor_ep<E>.safetensors: a kept snapshot of the run
+        run_dir = run_dir.parent
     cfg = json.loads((run_dir / "config.json").read_text())
     with open(run_dir / "metrics.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
