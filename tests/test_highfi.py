@@ -60,7 +60,8 @@ def test_short_flight_keeps_rho_bounded(tmp_path):
     assert s["altitude_min"] > 95.0 and s["altitude_max"] < 105.0
     # The shipped policy, unchanged, flies the same scenario to the end with finite states.
     p = run_flight("semp", tmp_path / "semp", cfg, seed=1)
-    assert p["steps"] == 30 and math.isfinite(p["mean_rho"]) and p["mean_rho"] < 1000.0
+    # From 100-150 m out it closes in: mean rho 75 m and a reward of -15 (the rule controller: 79 m, -16).
+    assert p["steps"] == 30 and p["mean_rho"] < 100.0 and p["reward"] > -40.0 and p["collisions"] == 0
     assert (tmp_path / "semp" / "highfi.png").stat().st_size > 10_000
 
 

@@ -191,7 +191,8 @@ def _policy_source(args: argparse.Namespace):
         from fwflock.eval.policy import load_policy
 
         pol = load_policy(args.checkpoint)
-        return as_controller(pol.actor), pol.sim, pol.reward, f"{pol.name}, {pol.net.embedding}"
+        what = pol.name if pol.name.startswith(pol.net.embedding) else f"{pol.name} ({pol.net.embedding})"
+        return as_controller(pol.actor), pol.sim, pol.reward, what
     from fwflock.eval.evaluate import as_controller
     from fwflock.eval.rule import rule_controller
 
