@@ -190,7 +190,9 @@ def test_shipped_policy_loads_by_name_and_flies(name):
 
     pol = load_policy(name)
     assert pol.source == SHIPPED / f"{name}.safetensors" and pol.net.embedding == name
-    assert pol.info["preset"] == "paper" and pol.info["episodes"] >= 1
+    from fwflock.train.settings import PRESETS
+
+    assert pol.info["preset"] in PRESETS and pol.info["episodes"] >= 1000  # quality: tests/test_policies.py
     res = evaluate_policy(pol.actor, 4, episodes=2, steps=5, seed=0, sim=pol.sim, reward=pol.reward)
     assert torch.isfinite(res.reward).all()
 
