@@ -486,7 +486,7 @@ def _cmd_highfi_check(args: argparse.Namespace) -> int:
 def _cmd_highfi_fit(args: argparse.Namespace) -> int:
     from fwflock.highfi.fit import fit_dynamics, format_fit
 
-    path = _writable(str(Path(args.out) / "fit.json"), "--out")
+    path = Path(args.out) / "fit.json"  # main() checked that --out can be written
     doc = fit_dynamics()
     print(f"# JSBSim X8 + autopilot at {doc['airspeed']:g} m/s, {doc['seconds']:g} s per step; least squares")
     print(format_fit(doc))

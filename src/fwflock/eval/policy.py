@@ -46,9 +46,18 @@ class Policy:
             return f"{src.stem} (shipped)"
         if src.name == "actor.safetensors":
             return src.parent.name  # semp__seed0
-        if src.parent.name == "snapshots":
-            return f"{src.parent.parent.name} {src.stem.removeprefix('actor_')}"
+        if src.parent.name == SNAPSHOTS:
+            return f"{run_folder(src).name} {src.stem.removeprefix('actor_')}"
         return src.stem
+
+
+SNAPSHOTS = "snapshots"
+"""The folder of a run's kept actors, ``RUN/snapshots/actor_ep<E>.safetensors`` (``TrainConfig.snapshot_every``)."""
+
+
+def run_folder(weights: Path) -> Path:
+    """The run folder an actor file belongs to: its own folder, or the run above ``snapshots/``."""
+    return weights.parent.parent if weights.parent.name == SNAPSHOTS else weights.parent
 
 
 def save_policy(
@@ -87,9 +96,7 @@ def _run_files(path: Path) -> tuple[Path, Path | None]:
         return runs[0] / "actor.safetensors", runs[0] / "config.json"
     if not path.exists():
         raise CheckpointError(f"no policy or run at {path}")
-    side = path.parent / "config.json"
-    if not side.exists() and path.parent.name == "snapshots":  # RUN/snapshots/actor_ep<E>.safetensors
-        side = path.parent.parent / "config.json"
+    side = run_folder(path) / "config.json"
     return path, side if side.exists() else None
 
 
@@ -161,9 +168,7 @@ def package_run(run: str | Path, out: str | Path) -> Path:
     import csv
 
     pol = load_policy(run)
-    run_dir = pol.source.parent
-    if run_dir.name == "snapshots":  # RUN/snapshots/actor_ep<E>.safetensors: a kept snapshot of the run
-        run_dir = run_dir.parent
+    run_dir = run_folder(pol.source)
     cfg = json.loads((run_dir / "config.json").read_text())
     with open(run_dir / "metrics.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))

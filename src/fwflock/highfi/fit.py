@@ -61,33 +61,36 @@ def _rms(resid: np.ndarray) -> float:
     return float(np.sqrt(np.mean(resid**2)))
 
 
-def fit_tau(steps: list[tuple[np.ndarray, np.ndarray, float, float]]) -> tuple[float, float]:
-    """The first-order tau minimising the squared error over the steps ``(t, y, y0, y1)``; (tau, rms [units of y])."""
+Steps = list[tuple[np.ndarray, np.ndarray, float, float]]
+"""Recorded steps ``(t, y, y0, y1)``: times, the response, and the step's start and end values."""
+
+
+def _residuals(steps: Steps, response) -> np.ndarray:
+    """The recorded responses minus ``y0 + (y1 - y0) * response(t)``, over every step."""
+    return np.concatenate([y0 + (y1 - y0) * response(t) - y for t, y, y0, y1 in steps])
+
+
+def fit_tau(steps: Steps) -> tuple[float, float]:
+    """The first-order tau minimising the squared error over the steps; (tau, rms [units of y])."""
     taus = np.geomspace(0.05, 20.0, 4000)
-
-    def sse(tau: float) -> float:
-        return sum(float(np.sum((y0 + (y1 - y0) * first_order(t, tau) - y) ** 2)) for t, y, y0, y1 in steps)
-
-    errs = np.array([sse(tau) for tau in taus])
+    errs = np.array([np.sum(_residuals(steps, lambda t, tau=tau: first_order(t, tau)) ** 2) for tau in taus])
     best = float(taus[int(errs.argmin())])
-    n = sum(len(t) for t, *_ in steps)
-    return best, math.sqrt(sse(best) / n)
+    return best, _rms(_residuals(steps, lambda t: first_order(t, best)))
 
 
-def fit_second_order(steps: list[tuple[np.ndarray, np.ndarray, float, float]]) -> tuple[float, float, float]:
+def fit_second_order(steps: Steps) -> tuple[float, float, float]:
     """(omega_n [rad/s], zeta, rms) of the second-order response minimising the squared error."""
     best = (math.inf, math.nan, math.nan)
     for omega in np.geomspace(0.3, 30.0, 160):
         for zeta in np.linspace(0.2, 3.0, 141):
-            e = sum(float(np.sum((y0 + (y1 - y0) * second_order(t, omega, zeta) - y) ** 2)) for t, y, y0, y1 in steps)
+            e = float(np.sum(_residuals(steps, lambda t, o=omega, z=zeta: second_order(t, o, z)) ** 2))
             if e < best[0]:
                 best = (e, float(omega), float(zeta))
-    n = sum(len(t) for t, *_ in steps)
-    return best[1], best[2], math.sqrt(best[0] / n)
+    return best[1], best[2], _rms(_residuals(steps, lambda t: second_order(t, best[1], best[2])))
 
 
-def _model_rms(steps, response) -> float:
-    return _rms(np.concatenate([y0 + (y1 - y0) * response(t) - y for t, y, y0, y1 in steps]))
+def _model_rms(steps: Steps, response) -> float:
+    return _rms(_residuals(steps, response))
 
 
 def fit_dynamics(v: float = 15.0, seconds: float = 15.0, sim: SimConfig | None = None) -> dict[str, Any]:

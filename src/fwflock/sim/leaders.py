@@ -150,10 +150,11 @@ def _expand(schedule: Sequence[tuple[int, float]], period: int | None, horizon: 
     return out
 
 
-def _fixed(rows: list[tuple[int, float]], flock: Flock, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
+def _fixed(rows: list[tuple[int, float]], flock: Flock) -> tuple[Tensor, Tensor]:
+    """One schedule for every flock: ``(starts [B, S] long, values [B, S])``."""
     b, dev = flock.batch_size, flock.device
     starts = torch.tensor([s for s, _ in rows], dtype=torch.long, device=dev).expand(b, -1)
-    values = torch.tensor([v for _, v in rows], dtype=dtype, device=dev).expand(b, -1)
+    values = torch.tensor([v for _, v in rows], dtype=flock.dtype, device=dev).expand(b, -1)
     return starts, values
 
 
@@ -201,10 +202,10 @@ class ScheduleLeader(TableLeader):
 
     def tables(self, flock: Flock) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         horizon = flock.scenario_cfg.max_steps
-        roll_start, roll = _fixed(_expand(self.roll, self.period, horizon), flock, flock.dtype)
+        roll_start, roll = _fixed(_expand(self.roll, self.period, horizon), flock)
         k = self.speed_change_every
         if k is None:
-            speed_start, speed = _fixed(_expand(self.speed, self.period, horizon), flock, flock.dtype)
+            speed_start, speed = _fixed(_expand(self.speed, self.period, horizon), flock)
         else:
             cfg, b = flock.sim_cfg, flock.batch_size
             starts = list(range(0, max(horizon, 1), k))
