@@ -345,3 +345,46 @@ def test_cli_trains_several_embeddings_in_one_process_and_extends_a_run(tmp_path
     with open(out / "semp__seed1" / "metrics.csv", newline="") as fh:
         assert [int(r["episode"]) for r in _csv.DictReader(fh)][-2:] == [7, 8]
     assert Trainer.resume(out, progress=False).episode == 8
+
+
+@pytest.mark.slow
+def test_compiled_run_follows_the_eager_run_of_the_same_seed(tmp_path):
+    """`--compile` trains what the eager engine trains: 20 episodes (~300 updates) of two stacked runs,
+    the robust preset's leaders and squads, reward_scale 0.01. Catches any change that makes the fused
+    step act, fly, store or learn differently (a wrong stored reward, a dropped reward scale, a missed
+    actor skip): the weights would part by far more than float rounding, which stays below 1e-4 here."""
+    from fwflock.train.settings import PRESET_ENV
+
+    scenario = dataclasses.replace(ScenarioConfig(), **PRESET_ENV["robust"])
+    cfg = dataclasses.replace(PRESETS["smoke"], episodes=20, reward_scale=0.01, checkpoint_every=100)
+    trained = {}
+    for compile in (False, True):
+        st = Settings(
+            ["semp"],
+            [0, 1],
+            "smoke",
+            dataclasses.replace(cfg, compile=compile),
+            SimConfig(),
+            scenario,
+            RewardConfig(),
+            NetConfig(),
+        )
+        tr = Trainer.create(st, tmp_path / str(compile), progress=False)
+        tr.train()
+        learner = tr.groups[0].learner
+        assert tr.groups[0].learner.__class__.__name__ == ("FusedLearner" if compile else "Learner")
+        trained[compile] = [p.detach().clone() for p in (*learner.actor.parameters(), *learner.critic.parameters())]
+    start = [
+        p.detach().clone()
+        for p in Trainer.create(
+            Settings(["semp"], [0, 1], "smoke", cfg, SimConfig(), scenario, RewardConfig(), NetConfig()),
+            tmp_path / "start",
+            progress=False,
+        )
+        .groups[0]
+        .learner.actor.parameters()
+    ]
+    moved = max(float((a - s).abs().max()) for a, s in zip(trained[False], start))
+    assert moved > 1e-2  # the runs did learn, so agreement is not two untouched initialisations
+    for a, b in zip(trained[False], trained[True]):
+        assert torch.allclose(a, b, rtol=1e-4, atol=1e-4), float((a - b).abs().max())
