@@ -120,6 +120,13 @@ def test_batch_reports_spread_over_seeds_and_winds(tmp_path):
     assert [r["wind_speed"] for r in doc["rows"]] == [0.0, 5.0] and len(doc["flights"]) == 4
     by_wind = [[f["mean_rho"] for f in doc["flights"] if f["highfi"]["wind_speed"] == w] for w in (0.0, 5.0)]
     assert by_wind[0] != by_wind[1]  # the wind changes the flights
+    for row, flights in zip(doc["rows"], by_wind):  # each row recomputed from its per-flight summaries
+        assert row["flights"] == len(flights) == 2
+        assert row["mean_rho_mean"] == pytest.approx(np.mean(flights), rel=1e-12)
+        assert row["mean_rho_sd"] == pytest.approx(np.std(flights, ddof=1), rel=1e-9)
+        assert row["mean_rho_min"] == min(flights) and row["mean_rho_max"] == max(flights)
+        rewards = [f["reward"] for f in doc["flights"] if f["highfi"]["wind_speed"] == row["wind_speed"]]
+        assert row["reward_mean"] == pytest.approx(np.mean(rewards), rel=1e-12)
     assert "| 5 | 2 |" in md.read_text()
 
 
