@@ -513,6 +513,52 @@ def _add_source(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", choices=EVAL_CONTROLLERS, help="a non-learned controller instead")
 
 
+def _cmd_gcs(args: argparse.Namespace) -> int:
+    import ipaddress
+    import socket
+
+    from fwflock.config import GcsConfig, HighFiConfig
+
+    cfg = GcsConfig(followers=args.followers, backend=args.backend, time_factor=args.time_factor)
+    highfi = HighFiConfig(wind_speed=args.wind_speed, wind_from=args.wind_from, turbulence=args.turbulence)
+    if not 1 <= args.port <= 65535:
+        raise ConfigError(f"--port must be in 1..65535 (got {args.port})")
+    if cfg.backend == "jsbsim":
+        from fwflock.highfi.uav import _jsbsim
+
+        _jsbsim()  # one line when JSBSim is missing
+    try:
+        loopback = ipaddress.ip_address(socket.gethostbyname(args.host)).is_loopback
+    except (OSError, ValueError):
+        raise ConfigError(f"--host {args.host!r} is not an address or a name this machine can resolve") from None
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind((args.host, args.port))
+        except OSError as e:
+            raise ConfigError(f"--port {args.port} on {args.host} cannot be used: {e.strerror}") from None
+    import torch
+    import uvicorn
+
+    from fwflock.gcs.live import LiveFlight
+    from fwflock.gcs.server import create_app
+
+    torch.set_num_threads(1)
+    flight = LiveFlight(args.checkpoint, cfg, highfi, seed=args.seed)
+    url = f"http://{args.host}:{args.port}/"
+    if not loopback:
+        print(f"fwflock: warning: serving on {args.host}: anyone who can reach this network can fly the leader")
+    print(f"ground control station: {url} (followers fly {flight.controller}; Ctrl-C stops)")
+    if args.open:
+        import threading
+        import webbrowser
+
+        threading.Timer(1.0, webbrowser.open, (url,)).start()
+    app = create_app(flight)
+    uvicorn.run(app, host=args.host, port=args.port, log_level="warning", ws_max_size=64 * 1024, ws_ping_interval=20)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fwflock", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -640,6 +686,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     hfit.add_argument("--out", default="runs/highfi-fit", help="output folder")
     hfit.set_defaults(func=_cmd_highfi_fit)
+    gc = sub.add_parser("gcs", help="ground control station in the browser: you fly the leader, the squad follows")
+    gc.add_argument(
+        "--checkpoint", default="semp", help="followers' controller: shipped policy name, policy file, or 'rule'"
+    )
+    gc.add_argument("--backend", default="kinematic", help="kinematic (eq. 1, default) or jsbsim (X8s, autopilots)")
+    gc.add_argument("--followers", type=int, default=6, help="followers at the start (0..20; more join from the page)")
+    gc.add_argument(
+        "--time-factor", type=float, default=1.0, help="simulated seconds per second at the start: 1 2 5 10"
+    )
+    gc.add_argument("--seed", type=int, default=0, help="seed of the spawn positions and the disturbances")
+    gc.add_argument("--wind-speed", type=float, default=0.0, help="steady wind for jsbsim [m/s]")
+    gc.add_argument("--wind-from", type=float, default=270.0, help="direction the wind blows from [deg]")
+    gc.add_argument("--turbulence", default="none", help="jsbsim turbulence: none, light, moderate, severe")
+    gc.add_argument("--host", default="127.0.0.1", help="address to serve on (default loopback only)")
+    gc.add_argument("--port", type=int, default=8765, help="port (default 8765)")
+    gc.add_argument("--open", action="store_true", help="open the page in the default browser")
+    gc.set_defaults(func=_cmd_gcs)
     nets = sub.add_parser("nets", help="list the set embeddings with the actor's and critic's parameter counts")
     nets.add_argument("--embedding", nargs="+", help="embeddings to list (default: all registered)")
     nets.set_defaults(func=_cmd_nets)

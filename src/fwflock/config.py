@@ -395,6 +395,70 @@ class HighFiConfig:
         )
 
 
+GCS_BACKENDS = ("kinematic", "jsbsim")
+TIME_FACTORS = (1.0, 2.0, 5.0, 10.0)
+
+
+@dataclass(frozen=True)
+class GcsConfig:
+    """The browser ground control station (``fwflock gcs``). All ours: the paper's station is not described.
+
+    The simulation runs at the decision rate (``SimConfig.dt``) in real time times ``time_factor``;
+    the page is sent the squad's state ``display_hz`` times per wall-clock second.
+    """
+
+    followers: int = 6
+    """Followers in the sky at the start (and after a reset)."""
+    max_followers: int = 20
+    """Most followers the squad may hold; joins beyond it are refused."""
+    backend: str = "kinematic"
+    """``kinematic`` (eq. 1) or ``jsbsim`` (X8s with their autopilots; wind and turbulence from HighFiConfig)."""
+    time_factor: float = 1.0
+    """Simulated seconds per wall-clock second at the start: one of 1, 2, 5, 10."""
+    display_hz: float = 20.0
+    """State messages per wall-clock second to each page."""
+    roll_step_deg: float = 5.0
+    """Roll setpoint change per left/right key press [deg]."""
+    speed_step: float = 1.0
+    """Airspeed setpoint change per up/down key press [m/s]."""
+    max_message_bytes: int = 1024
+    """Largest accepted client message [bytes]; a larger one gets an error."""
+    max_messages_per_s: float = 20.0
+    """Sustained client message rate; bursts of ``message_burst`` are allowed. Past that: closed."""
+    message_burst: int = 40
+    """Messages a client may send at once before the rate limit applies."""
+    max_clients: int = 8
+    """Pages connected at once; more are refused."""
+    record_steps: int = 36_000
+    """Decision steps kept for the download (10 h at 1 s); older ones are dropped."""
+
+    def __post_init__(self) -> None:
+        c = "GcsConfig"
+        _check(
+            isinstance(self.max_followers, int) and 1 <= self.max_followers <= 20,
+            c, "max_followers", "an integer in 1..20", self.max_followers,
+        )  # fmt: skip
+        _check(
+            isinstance(self.followers, int) and 0 <= self.followers <= self.max_followers,
+            c, "followers", f"an integer in 0..{self.max_followers}", self.followers,
+        )  # fmt: skip
+        _check(self.backend in GCS_BACKENDS, c, "backend", f"one of {GCS_BACKENDS}", self.backend)
+        _check(self.time_factor in TIME_FACTORS, c, "time_factor", "one of 1, 2, 5, 10", self.time_factor)
+        _check(_finite(self.display_hz) and 1 <= self.display_hz <= 60, c, "display_hz", "in [1, 60]", self.display_hz)
+        _check(
+            _finite(self.roll_step_deg) and 0 < self.roll_step_deg <= 30, c, "roll_step_deg", "in (0, 30]",
+            self.roll_step_deg,
+        )  # fmt: skip
+        _check(_finite(self.speed_step) and 0 < self.speed_step <= 6, c, "speed_step", "in (0, 6]", self.speed_step)
+        for name, lo in (("max_message_bytes", 64), ("message_burst", 1), ("max_clients", 1), ("record_steps", 1)):
+            v = getattr(self, name)
+            _check(isinstance(v, int) and v >= lo, c, name, f"an integer >= {lo}", v)
+        _check(
+            _finite(self.max_messages_per_s) and self.max_messages_per_s > 0, c, "max_messages_per_s", "> 0",
+            self.max_messages_per_s,
+        )  # fmt: skip
+
+
 ACTIVATIONS = ("relu", "tanh", "elu", "sigmoid", "identity")
 
 

@@ -151,6 +151,33 @@ def resolve(path_or_name: str | Path) -> Path:
     return p
 
 
+def follower_actor(checkpoint: str | Path, onnx_path: str | Path | None = None):
+    """``(actor, sim, reward, name)`` for flying followers one at a time (``fwflock highfi``, ``gcs``).
+
+    ``actor(s_e [1, 9], s_o [1, J, 5], mask [1, J]) -> [1, 2]`` is a policy on PyTorch, or on ONNX
+    Runtime when ``onnx_path`` is given (exported there), or, with ``checkpoint="rule"``, the
+    rule-based reference controller. ``sim`` and ``reward`` are the configs it was trained with.
+    """
+    if str(checkpoint) == "rule":
+        from fwflock.eval.rule import rule_controller
+        from fwflock.mdp.observation import Observation
+
+        sim, reward = SimConfig(), RewardConfig()
+        rule = rule_controller(sim, reward)
+
+        def act(s_e, s_o, mask):  # one follower's view -> the controller's batched interface
+            obs = Observation(s_e[None], s_o[None], mask[None], torch.ones(1, s_e.shape[0], dtype=torch.bool))
+            return rule(obs)[0]
+
+        return act, sim, reward, "rule controller"
+    pol = load_policy(checkpoint)
+    if onnx_path is None:
+        return pol.actor, pol.sim, pol.reward, pol.name
+    from fwflock.deploy import OnnxActor, export_onnx
+
+    return OnnxActor(export_onnx(pol.actor, onnx_path)), pol.sim, pol.reward, f"{pol.name} (ONNX)"
+
+
 def _machine() -> str:
     import platform
 

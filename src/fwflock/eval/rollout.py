@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 import torch
@@ -54,9 +56,9 @@ class Flight:
         d = np.where(pair, d, np.inf).min(axis=(1, 2))
         return np.where(np.isfinite(d), d, np.nan)
 
-    def write_csv(self, path: str | Path) -> None:
-        """One row per UAV per step: ``step, uav, role, active, x, y, psi, phi, v``."""
-        with open(path, "w", newline="") as fh:
+    def write_csv(self, path: str | Path | TextIO) -> None:
+        """One row per UAV per step: ``step, uav, role, active, x, y, psi, phi, v``, to a file or text stream."""
+        with contextlib.nullcontext(path) if hasattr(path, "write") else open(path, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["step", "uav", "role", "active", "x", "y", "psi", "phi", "v"])
             for t in range(self.states.shape[0]):

@@ -14,46 +14,19 @@ import numpy as np
 from fwflock.config import HighFiConfig
 
 
-def _actor(checkpoint: str, onnx: bool, out: Path):
-    """(actor callable, sim, reward, name) for the followers: a policy on PyTorch or ONNX Runtime,
-    or, with ``checkpoint="rule"``, the rule-based reference controller."""
-    if checkpoint == "rule":
-        import torch
-
-        from fwflock.config import RewardConfig, SimConfig
-        from fwflock.eval.rule import rule_controller
-        from fwflock.mdp.observation import Observation
-
-        sim, reward = SimConfig(), RewardConfig()
-        rule = rule_controller(sim, reward)
-
-        def act(s_e, s_o, mask):  # one follower's view -> the controller's batched interface
-            obs = Observation(s_e[None], s_o[None], mask[None], torch.ones(1, s_e.shape[0], dtype=torch.bool))
-            return rule(obs)[0]
-
-        return act, sim, reward, "rule controller"
-    from fwflock.eval.policy import load_policy
-
-    pol = load_policy(checkpoint)
-    if not onnx:
-        return pol.actor, pol.sim, pol.reward, pol.name
-    from fwflock.deploy import OnnxActor, export_onnx
-
-    return OnnxActor(export_onnx(pol.actor, out / "actor.onnx")), pol.sim, pol.reward, f"{pol.name} (ONNX)"
-
-
 def run_flight(checkpoint: str, out: str | Path, cfg: HighFiConfig, seed: int = 0, onnx: bool = False) -> dict:
     """Fly once; write the figure, ``trajectory.csv`` and ``summary.json`` into ``out``; return the summary."""
     import torch
 
     from fwflock.eval.plots import plot_flight
+    from fwflock.eval.policy import follower_actor
     from fwflock.eval.squad import flight_summary
     from fwflock.highfi.flight import fly_highfi
 
     torch.set_num_threads(1)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    actor, sim, reward, name = _actor(checkpoint, onnx, out)
+    actor, sim, reward, name = follower_actor(checkpoint, onnx_path=out / "actor.onnx" if onnx else None)
     hf = fly_highfi(actor, cfg, sim, reward, seed=seed)
     title = (
         f"JSBSim X8 x {cfg.followers + 1}, {name}; "

@@ -1,0 +1,103 @@
+"""The ground control station's step budget and page frame rate, and the screenshot in the docs.
+
+Usage:
+    python benchmarks/gcs.py [--followers 10] [--controllers rule semp cnnmp lstm sa] [--repeats 5]
+                             [--steps 60] [--live 20] [--screenshot docs/img/gcs.png]
+
+1. Step budget: ``LiveFlight.step`` (each follower's observation, the controller on it alone, eqs.
+   4-5, the kinematic step of eq. 1, the reward) with ``--followers`` followers, one CPU thread, for
+   each controller: median ms per step [min-max over repeats] against the 100 ms that 10x real time
+   allows.
+2. Live: the station serves the first controller at 10x with ``--followers`` followers for
+   ``--live`` seconds while a headless Chromium draws the page; it reports the page's frames per
+   second (sampled each second), the state messages the page received per second, the server's
+   step time and the steps it fell behind. Then it saves a screenshot of the page.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+
+import torch
+
+from fwflock.config import GcsConfig
+from fwflock.gcs.live import LiveFlight
+from fwflock.gcs.serve import BackgroundServer, chromium_path
+
+
+def step_budget(controllers: list[str], followers: int, repeats: int, steps: int) -> None:
+    print(f"## Step budget: {followers} followers, kinematic backend, 1 thread\n")
+    print("| controller | ms/step, median [min-max] | 10x budget | budget / step |")
+    print("|---|---|---|---|")
+    for name in controllers:
+        f = LiveFlight(name, GcsConfig(followers=followers), seed=0)
+        f.step()  # warm-up
+        per = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                f.step()
+            per.append(1000 * (time.perf_counter() - t0) / steps)
+        med = statistics.median(per)
+        print(f"| {f.controller} | {med:.2f} [{min(per):.2f}-{max(per):.2f}] | 100 ms | {100 / med:.0f}x |")
+
+
+def live(controller: str, followers: int, seconds: float, screenshot: str | None) -> None:
+    from playwright.sync_api import sync_playwright
+
+    browser_path = chromium_path()
+    if browser_path is None:
+        sys.exit("benchmarks/gcs.py: the live part needs a Chromium (apt-get install chromium)")
+    flight = LiveFlight(controller, GcsConfig(followers=followers, time_factor=10.0), seed=0)
+    with BackgroundServer(flight) as server, sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=browser_path, args=["--no-sandbox"])
+        page = browser.new_page(viewport={"width": 1280, "height": 860})
+        page.goto(server.url)
+        page.wait_for_function("window.gcs && window.gcs.draws > 5")
+        page.locator("#map").click()
+        for key in ("ArrowRight", "ArrowRight", "ArrowRight"):  # a 15 deg turn, so the trails curve
+            page.keyboard.press(key)
+        fps, rates = [], []
+        frames0, steps0, t0 = page.evaluate("window.gcs.frames"), flight.t, time.monotonic()
+        for _ in range(int(seconds)):
+            page.wait_for_timeout(1000)
+            fps.append(page.evaluate("window.gcs.fps"))
+        wall = time.monotonic() - t0
+        rates.append((page.evaluate("window.gcs.frames") - frames0) / wall)
+        budget = page.evaluate("window.gcs.last.budget")
+        steps = flight.t - steps0
+        if screenshot:
+            page.screenshot(path=screenshot)
+        browser.close()
+    print(f"\n## Live: {flight.controller}, {followers} followers, 10x, {wall:.0f} s, headless Chromium\n")
+    print("| page frames/s, median [min-max] | state messages/s | sim steps/s (10 = real time x 10) | "
+          "server ms/step, mean (max) | steps behind |")  # fmt: skip
+    print("|---|---|---|---|---|")
+    print(
+        f"| {statistics.median(fps):.0f} [{min(fps):.0f}-{max(fps):.0f}] | {rates[0]:.1f} | {steps / wall:.2f} | "
+        f"{budget['step_ms_mean']:.1f} ({budget['step_ms_max']:.1f}) | {budget['late_steps']} |"
+    )
+    if screenshot:
+        print(f"\nscreenshot: {screenshot}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--followers", type=int, default=10)
+    ap.add_argument("--controllers", nargs="+", default=["rule", "semp", "cnnmp", "lstm", "sa"])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=60)
+    ap.add_argument("--live", type=float, default=20.0, help="seconds of the live part (0: skip it)")
+    ap.add_argument("--screenshot", default=None, help="save the page here at the end of the live part")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    step_budget(args.controllers, args.followers, args.repeats, args.steps)
+    if args.live > 0:
+        live(args.controllers[min(1, len(args.controllers) - 1)], args.followers, args.live, args.screenshot)
+
+
+if __name__ == "__main__":
+    main()

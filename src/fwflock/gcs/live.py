@@ -1,0 +1,275 @@
+"""A live flight for the ground control station: the operator flies the leader, the policy the squad.
+
+The leader tracks the roll and airspeed setpoints the operator sets (Sec. II-A: "remotely controlled
+by a human operator via a ground control station"). Once per decision step (``SimConfig.dt``) each
+follower builds its own observation (eqs. 2-3) from the states it receives, runs the controller on it
+alone, and turns the action into setpoints (eqs. 4-5), as in ``fwflock highfi``. The backend flies
+them: eq. (1) with its disturbances, or X8s with their autopilots in JSBSim. Followers join (spawned
+as the kinematic environment spawns them, :func:`~fwflock.sim.flock.spawn_followers`) and leave at
+any time; each keeps its slot, which is its id on the page and in ``trajectory.csv``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any
+
+import numpy as np
+import torch
+
+from fwflock.config import ConfigError, GcsConfig, HighFiConfig, ScenarioConfig, SimConfig
+from fwflock.eval.policy import follower_actor
+from fwflock.eval.rollout import Flight
+from fwflock.eval.squad import flight_summary
+from fwflock.mdp.observation import observe, unpad
+from fwflock.mdp.reward import compute_reward
+from fwflock.sim.flock import spawn_followers
+from fwflock.sim.kinematics import STATE_DIM, FixedWingKinematics, action_bounds, action_to_setpoint
+
+CONTROLLERS = ("semp", "cnnmp", "lstm", "sa", "rule")
+"""Follower controllers the page can switch between: the shipped policies and the rule controller."""
+
+
+class KinematicSquad:
+    """Eq. (1) for the leader and every follower slot; empty slots stand still."""
+
+    def __init__(self, sim: SimConfig, slots: int, generator: torch.Generator) -> None:
+        self.kinematics = FixedWingKinematics(sim)
+        self.generator = generator
+        self.state = torch.zeros(1 + slots, STATE_DIM)
+        sigma = torch.tensor([sim.noise_xy, sim.noise_xy, sim.noise_psi]).expand(1 + slots, 3).clone()
+        if not sim.leader_noise:
+            sigma[0] = 0.0
+        self.sigma = sigma  # eq. (1)'s eta_x, eta_y, eta_psi, held over a step
+
+    def place(self, slot: int, state: torch.Tensor) -> None:
+        self.state[slot] = state
+
+    def remove(self, slot: int) -> None:
+        pass  # the slot's last state stays; it is masked out everywhere
+
+    def advance(self, setpoints: torch.Tensor, present: torch.Tensor) -> None:
+        eta = torch.randn(self.state.shape[0], 3, generator=self.generator) * self.sigma
+        new = self.kinematics.step(self.state, setpoints, eta)
+        self.state = torch.where(present[:, None], new, self.state).contiguous()
+
+    def states(self) -> torch.Tensor:
+        return self.state.clone()
+
+
+class JSBSimSquad:
+    """An X8 in JSBSim with its autopilot per present slot (:class:`~fwflock.highfi.uav.X8`)."""
+
+    def __init__(self, sim: SimConfig, slots: int, highfi: HighFiConfig, seed: int) -> None:
+        from fwflock.highfi.uav import LocalFrame
+
+        self.sim, self.highfi, self.seed = sim, highfi, seed
+        self.frame = LocalFrame()
+        self.uavs: list[Any] = [None] * (1 + slots)
+        self.state = torch.zeros(1 + slots, STATE_DIM)
+        self.spawned = 0
+
+    def place(self, slot: int, state: torch.Tensor) -> None:
+        from fwflock.highfi.uav import X8
+
+        h = self.highfi
+        x, y, psi, _, v, _ = (float(s) for s in state)
+        self.spawned += 1
+        self.uavs[slot] = X8(
+            self.frame, x, y, psi, v, h.altitude, h.jsbsim_rate, h.wind_speed, h.wind_from, h.turbulence,
+            seed=self.seed * 101 + self.spawned,
+        )  # fmt: skip
+        self._read(slot)
+
+    def remove(self, slot: int) -> None:
+        self.uavs[slot] = None
+
+    def _read(self, slot: int) -> None:
+        self.state[slot, :5] = torch.tensor(self.uavs[slot].state())
+
+    def advance(self, setpoints: torch.Tensor, present: torch.Tensor) -> None:
+        for i, u in enumerate(self.uavs):
+            if u is not None:
+                u.set_setpoints(float(setpoints[i, 0]), float(setpoints[i, 1]))
+        for i, u in enumerate(self.uavs):
+            if u is not None:
+                u.run(self.sim.dt)
+                self._read(i)
+
+    def states(self) -> torch.Tensor:
+        return self.state.clone()
+
+
+class LiveFlight:
+    """One flight flown step by step: the operator's leader, a controller on every follower.
+
+    Args:
+        checkpoint: the followers' controller: a shipped policy's name, a policy file, or ``rule``.
+        cfg: the station's settings (squad size limits, backend).
+        highfi: wind, turbulence, altitude and rate of the JSBSim backend.
+        seed: seeds the disturbances and the spawn positions; a reset starts from the same seed.
+    """
+
+    def __init__(
+        self, checkpoint: str = "semp", cfg: GcsConfig | None = None, highfi: HighFiConfig | None = None, seed: int = 0
+    ) -> None:
+        self.cfg, self.highfi, self.seed = cfg or GcsConfig(), highfi or HighFiConfig(), seed
+        self.set_controller(checkpoint)
+        self.world = self.policy_sim  # the dynamics the squad flies: the first controller's SimConfig
+        self.scenario = dataclasses.replace(ScenarioConfig(), max_followers=self.cfg.max_followers)
+        self.reset()
+
+    # --- controller and squad ------------------------------------------------------------------
+    def set_controller(self, checkpoint: str) -> None:
+        """Hand the followers to another controller, effective from the next step."""
+        self.actor, self.policy_sim, self.reward_cfg, self.controller = follower_actor(checkpoint)
+        self.checkpoint = str(checkpoint)
+        self.high = torch.tensor(action_bounds(self.policy_sim))
+
+    def reset(self) -> None:
+        """Start over: the leader at the origin heading east, wings level at mid airspeed, and
+        ``cfg.followers`` followers spawned around it."""
+        n = self.cfg.max_followers
+        self.generator = torch.Generator().manual_seed(self.seed)
+        if self.cfg.backend == "jsbsim":
+            self.squad: KinematicSquad | JSBSimSquad = JSBSimSquad(self.world, n, self.highfi, self.seed)
+        else:
+            self.squad = KinematicSquad(self.world, n, self.generator)
+        v0 = 0.5 * (self.world.v_min + self.world.v_max)
+        self.squad.place(0, torch.tensor([0.0, 0.0, 0.0, 0.0, v0, 0.0]))
+        self.active = torch.zeros(n, dtype=torch.bool)
+        self.joined_order: list[int] = []
+        self.command = torch.tensor([0.0, v0])  # the operator's (phi_d [rad], v_d [m/s])
+        self.flown = self.command.clone()
+        self.t = 0
+        self.step_s: list[float] = []
+        now = self.squad.states()
+        self._states, self._active = [now[:, :5].numpy()], [self.active.numpy().copy()]
+        self._reward: list[np.ndarray] = []
+        self._collided: list[np.ndarray] = []
+        self.last_reward = np.full(n, np.nan)
+        for _ in range(self.cfg.followers):
+            self.join()
+
+    @property
+    def n_followers(self) -> int:
+        return int(self.active.sum())
+
+    def join(self) -> int:
+        """Spawn a follower in the first free slot; returns its id. Refused beyond ``max_followers``."""
+        free = (~self.active).nonzero().flatten()
+        if free.numel() == 0:
+            raise ConfigError(f"the squad is full: at most {self.cfg.max_followers} followers")
+        slot = int(free[0])
+        now = self.squad.states()
+        which = torch.zeros(1, self.cfg.max_followers, dtype=torch.bool)
+        which[0, slot] = True
+        placed = spawn_followers(now[None, 0], now[None, 1:], self.active[None], which, self.scenario, self.generator)
+        self.squad.place(1 + slot, placed[0, slot])
+        self.active[slot] = True
+        self.joined_order.append(slot)
+        self._amend_last_row()
+        return slot
+
+    def leave(self, slot: int | None = None) -> int:
+        """Take follower ``slot`` out of the squad (default: the one that joined last); returns its id."""
+        if slot is None:
+            if not self.joined_order:
+                raise ConfigError("there is no follower to remove")
+            slot = self.joined_order[-1]
+        if not (0 <= slot < self.cfg.max_followers) or not bool(self.active[slot]):
+            raise ConfigError(f"id: no follower {slot} in the squad (ids: {self.ids()})")
+        self.active[slot] = False
+        self.joined_order.remove(slot)
+        self.squad.remove(1 + slot)
+        self._amend_last_row()
+        return slot
+
+    def ids(self) -> list[int]:
+        return self.active.nonzero().flatten().tolist()
+
+    def _amend_last_row(self) -> None:
+        """A join or leave between steps shows in the state recorded at the current step."""
+        self._states[-1] = self.squad.states()[:, :5].numpy()
+        self._active[-1] = self.active.numpy().copy()
+
+    def set_command(self, roll: float | None = None, airspeed: float | None = None) -> None:
+        """The operator's roll [rad] and airspeed [m/s] setpoints for the leader, from the next step."""
+        w = self.world
+        if roll is not None:
+            if not (math.isfinite(roll) and abs(roll) <= w.roll_bound + 1e-9):
+                raise ConfigError(f"roll must be within +-{math.degrees(w.roll_bound):g} deg (got {roll!r} rad)")
+            self.command[0] = max(-w.roll_bound, min(w.roll_bound, roll))
+        if airspeed is not None:
+            if not (math.isfinite(airspeed) and w.v_min <= airspeed <= w.v_max):
+                raise ConfigError(f"airspeed must be in [{w.v_min:g}, {w.v_max:g}] m/s (got {airspeed!r})")
+            self.command[1] = airspeed
+
+    # --- one decision step ---------------------------------------------------------------------
+    def step(self) -> None:
+        """Fly one decision step: each follower decides from its own view, then the backend flies."""
+        t0 = time.perf_counter()
+        now = self.squad.states()
+        # s_6^e, s_9^e (eq. 2): the setpoint the operator just gave, or the one flown in the last step,
+        # as the controller was trained (SimConfig.leader_setpoint_obs).
+        shown = self.command if self.policy_sim.leader_setpoint_obs == "coming" else self.flown
+        obs = observe(now[None, 0], shown[None], now[None, 1:], self.active[None])
+        setpoints = now[:, [3, 4]].clone()
+        setpoints[0] = self.command
+        for i, (s_e, s_o) in unpad(obs).items():  # decentralized: one follower at a time
+            with torch.no_grad():
+                a = self.actor(s_e[None], s_o[None], torch.ones(1, s_o.shape[0], dtype=torch.bool))[0]
+            if not bool(torch.isfinite(a).all()):
+                raise RuntimeError(f"the controller gave follower {i} a non-finite action {a.tolist()}")
+            a = torch.maximum(torch.minimum(a, self.high), -self.high)
+            setpoints[1 + i] = action_to_setpoint(now[1 + i], a, self.policy_sim)
+        present = torch.cat((torch.ones(1, dtype=torch.bool), self.active))
+        self.squad.advance(setpoints, present)
+        new = self.squad.states()
+        self.flown = self.command.clone()
+        r = compute_reward(observe(new[None, 0], self.command[None], new[None, 1:], self.active[None]), self.reward_cfg)
+        self.t += 1
+        self._record(new, r.total[0].numpy(), r.collided[0].numpy())
+        self.step_s.append(time.perf_counter() - t0)
+        del self.step_s[:-200]
+
+    def _record(self, new: torch.Tensor, reward: np.ndarray, collided: np.ndarray) -> None:
+        self._states.append(new[:, :5].numpy())
+        self._active.append(self.active.numpy().copy())
+        self._reward.append(np.where(self._active[-2], reward, 0.0))
+        self._collided.append(collided & self._active[-2])
+        self.last_reward = np.where(self._active[-2], reward, np.nan)
+        extra = len(self._reward) - self.cfg.record_steps
+        if extra > 0:  # keep the newest record_steps steps
+            del self._states[:extra], self._active[:extra], self._reward[:extra], self._collided[:extra]
+
+    # --- what the page and the download see ------------------------------------------------------
+    def positions(self) -> np.ndarray:
+        """``[1+N, 5]`` (x, y, psi, phi, v) now."""
+        return self._states[-1]
+
+    def flight(self) -> Flight:
+        """The recorded flight since the last reset (the newest ``record_steps`` steps)."""
+        return Flight(
+            states=np.stack(self._states),
+            active=np.stack(self._active),
+            reward=np.stack(self._reward) if self._reward else np.zeros((0, self.cfg.max_followers)),
+            collided=np.stack(self._collided) if self._collided else np.zeros((0, self.cfg.max_followers), bool),
+        )
+
+    def summary(self) -> dict[str, Any]:
+        """``summary.json``: the squad test's summary of the recorded flight, and what flew it."""
+        return {
+            "controller": self.controller,
+            "checkpoint": self.checkpoint,
+            "backend": self.cfg.backend,
+            "seed": self.seed,
+            "time_s": self.t * self.world.dt,
+            "highfi": dataclasses.asdict(self.highfi) if self.cfg.backend == "jsbsim" else None,
+            **flight_summary(self.flight(), self.reward_cfg),
+        }
+
+
+__all__ = ["CONTROLLERS", "JSBSimSquad", "KinematicSquad", "LiveFlight"]
