@@ -47,6 +47,7 @@ test-slow: install
 figures: install
 	$(BIN)/fwflock squad --checkpoint semp --out runs/figures/squad --no-gif
 	mkdir -p docs/img && cp runs/figures/squad/squad.png docs/img/squad.png
+	$(BIN)/python benchmarks/gcs.py --controllers semp --backends kinematic --repeats 1 --live 10 --screenshot docs/img/gcs.png
 
 # The manual (docs/, MkDocs): a strict build, so a broken link or a missing page fails.
 docs: install

@@ -40,6 +40,7 @@ nav:
       - Training: training.md
       - Evaluation: evaluation.md
       - Transfer to JSBSim: jsbsim.md
+      - Ground control station: gcs.md
       - Speed: speed.md
   - Results: results.md
   - Research notes: research.md

@@ -1,12 +1,13 @@
 """The ground control station's step budget and page frame rate, and the screenshot in the docs.
 
 Usage:
-    python benchmarks/gcs.py [--followers 10] [--controllers rule semp cnnmp lstm sa] [--repeats 5]
-                             [--steps 60] [--live 20] [--screenshot docs/img/gcs.png]
+    python benchmarks/gcs.py [--followers 10] [--controllers rule semp cnnmp lstm sa]
+                             [--backends kinematic jsbsim] [--repeats 5] [--steps 60] [--live 20]
+                             [--screenshot docs/img/gcs.png]
 
 1. Step budget: ``LiveFlight.step`` (each follower's observation, the controller on it alone, eqs.
-   4-5, the kinematic step of eq. 1, the reward) with ``--followers`` followers, one CPU thread, for
-   each controller: median ms per step [min-max over repeats] against the 100 ms that 10x real time
+   4-5, the backend's step, the reward) with ``--followers`` followers, one CPU thread, for each
+   backend and controller: median ms per step [min-max over repeats] against the 100 ms that 10x real time
    allows.
 2. Live: the station serves the first controller at 10x with ``--followers`` followers for
    ``--live`` seconds while a headless Chromium draws the page; it reports the page's frames per
@@ -28,12 +29,12 @@ from fwflock.gcs.live import LiveFlight
 from fwflock.gcs.serve import BackgroundServer, chromium_path
 
 
-def step_budget(controllers: list[str], followers: int, repeats: int, steps: int) -> None:
-    print(f"## Step budget: {followers} followers, kinematic backend, 1 thread\n")
-    print("| controller | ms/step, median [min-max] | 10x budget | budget / step |")
-    print("|---|---|---|---|")
-    for name in controllers:
-        f = LiveFlight(name, GcsConfig(followers=followers), seed=0)
+def step_budget(controllers: list[str], backends: list[str], followers: int, repeats: int, steps: int) -> None:
+    print(f"## Step budget: {followers} followers, 1 thread\n")
+    print("| backend | controller | ms/step, median [min-max] | 10x budget | budget / step |")
+    print("|---|---|---|---|---|")
+    for backend, name in ((b, c) for b in backends for c in controllers):
+        f = LiveFlight(name, GcsConfig(followers=followers, backend=backend), seed=0)
         f.step()  # warm-up
         per = []
         for _ in range(repeats):
@@ -42,7 +43,7 @@ def step_budget(controllers: list[str], followers: int, repeats: int, steps: int
                 f.step()
             per.append(1000 * (time.perf_counter() - t0) / steps)
         med = statistics.median(per)
-        print(f"| {f.controller} | {med:.2f} [{min(per):.2f}-{max(per):.2f}] | 100 ms | {100 / med:.0f}x |")
+        print(f"| {backend} | {f.controller} | {med:.2f} [{min(per):.2f}-{max(per):.2f}] | 100 ms | {100 / med:.0f}x |")
 
 
 def live(controller: str, followers: int, seconds: float, screenshot: str | None) -> None:
@@ -88,13 +89,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--followers", type=int, default=10)
     ap.add_argument("--controllers", nargs="+", default=["rule", "semp", "cnnmp", "lstm", "sa"])
+    ap.add_argument("--backends", nargs="+", default=["kinematic", "jsbsim"])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--steps", type=int, default=60)
     ap.add_argument("--live", type=float, default=20.0, help="seconds of the live part (0: skip it)")
     ap.add_argument("--screenshot", default=None, help="save the page here at the end of the live part")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    step_budget(args.controllers, args.followers, args.repeats, args.steps)
+    step_budget(args.controllers, args.backends, args.followers, args.repeats, args.steps)
     if args.live > 0:
         live(args.controllers[min(1, len(args.controllers) - 1)], args.followers, args.live, args.screenshot)
 

@@ -254,3 +254,20 @@ def test_json_frames_are_plain_json(station):
         text = ws.receive_text()
         doc = json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in a frame"))
         assert (doc["type"] == "state" and doc["min_distance"] is None) or isinstance(doc["min_distance"], float)
+
+
+def test_the_jsbsim_backend_flies_joins_and_leaves():
+    pytest.importorskip("jsbsim", reason="needs JSBSim: pip install 'fwflock[highfi]'")
+    f = LiveFlight("rule", GcsConfig(followers=2, backend="jsbsim"), seed=0)
+    f.set_command(roll=math.radians(15), airspeed=16.0)
+    for _ in range(3):
+        f.step()
+    f.join()
+    f.step()
+    f.leave(0)
+    f.step()
+    pos = f.positions()
+    assert f.ids() == [1, 2] and f.squad.uavs[1] is None and f.squad.uavs[3] is not None
+    assert 0.05 < pos[0, 3] < math.radians(20) and 14.5 < pos[0, 4] < 17.0  # the X8 banks and speeds up
+    s = f.summary()
+    assert s["backend"] == "jsbsim" and s["steps"] == 5 and s["highfi"]["turbulence"] == "none"

@@ -106,17 +106,18 @@ const cam = { x: 0, y: 0, scale: 1.2, drag: null }; // scale in px per m
 const COLORS = ["#4fc3f7", "#ffb74d", "#81c784", "#e57373", "#ba68c8", "#fff176", "#4db6ac", "#f06292",
   "#9575cd", "#aed581", "#ff8a65", "#90a4ae", "#64b5f6", "#dce775", "#a1887f", "#4dd0e1", "#f48fb1", "#ffd54f",
   "#7986cb", "#c5e1a5"];
+const TRAIL_S = 30; // seconds of simulated flight behind each UAV
 const trails = {
   byId: new Map(), lead: [],
   clear() { this.byId.clear(); this.lead = []; },
   add(m) {
-    const cap = 400; // ~20 s at 20 frames/s
-    this.lead.push([m.leader[0], m.leader[1]]); if (this.lead.length > cap) this.lead.shift();
+    const keep = (tr) => { while (tr.length && tr[0][2] < m.t - TRAIL_S) tr.shift(); };
+    this.lead.push([m.leader[0], m.leader[1], m.t]); keep(this.lead);
     const seen = new Set();
     for (const f of m.followers) {
       seen.add(f[0]);
       if (!this.byId.has(f[0])) this.byId.set(f[0], []);
-      const tr = this.byId.get(f[0]); tr.push([f[1], f[2]]); if (tr.length > cap) tr.shift();
+      const tr = this.byId.get(f[0]); tr.push([f[1], f[2], m.t]); keep(tr);
     }
     for (const id of [...this.byId.keys()]) if (!seen.has(id)) this.byId.delete(id);
   },
@@ -128,10 +129,11 @@ function resize() {
 }
 window.addEventListener("resize", resize);
 canvas.addEventListener("wheel", (e) => { e.preventDefault(); zoom(e.deltaY < 0 ? 1.15 : 1 / 1.15); }, { passive: false });
-canvas.addEventListener("mousedown", (e) => { cam.drag = [e.clientX, e.clientY, cam.x, cam.y]; $("follow").checked = false; });
+canvas.addEventListener("mousedown", (e) => { cam.drag = [e.clientX, e.clientY, cam.x, cam.y]; });
 window.addEventListener("mouseup", () => { cam.drag = null; });
 window.addEventListener("mousemove", (e) => {
   if (!cam.drag) return;
+  $("follow").checked = false; // dragging pans the map and stops following the leader
   const dpr = window.devicePixelRatio || 1;
   cam.x = cam.drag[2] - (e.clientX - cam.drag[0]) * dpr / cam.scale;
   cam.y = cam.drag[3] + (e.clientY - cam.drag[1]) * dpr / cam.scale;
