@@ -395,6 +395,81 @@ class HighFiConfig:
         )
 
 
+@dataclass(frozen=True)
+class ShieldConfig:
+    """The runtime separation shield (``--shield``; :mod:`fwflock.safety`). All ours.
+
+    Each follower predicts, from the states it receives, its closest approach to every other
+    follower over ``horizon`` seconds under eq. (1), the others holding their roll and airspeed.
+    When the approach its policy's action leads to is under ``margin``, it flies the candidate
+    action that the prediction keeps at least ``margin`` clear and is closest to the policy's, or,
+    when none is, the one with the widest predicted separation.
+    """
+
+    margin: float = 8.0
+    """Predicted closest approach below which the shield takes over [m]."""
+    horizon: float = 4.0
+    """Prediction horizon [s]."""
+    resolution: float = 0.25
+    """Time between predicted samples [s]."""
+    roll_levels: int = 3
+    """Candidate roll actions: this many, evenly over [-a_r, a_r] (3: -a_r, 0, +a_r)."""
+    speed_levels: int = 3
+    """Candidate airspeed actions: this many, evenly over [-a_v, a_v]."""
+    stale_margin: float = 2.0
+    """Margin added per step of age of another follower's last received state [m]."""
+
+    def __post_init__(self) -> None:
+        c = "ShieldConfig"
+        _check(_finite(self.margin) and 0 < self.margin <= 100, c, "margin", "a finite distance in (0, 100] m", self.margin)
+        _check(_finite(self.horizon) and 0 < self.horizon <= 30, c, "horizon", "in (0, 30] s", self.horizon)
+        _check(
+            _finite(self.resolution) and 0 < self.resolution <= self.horizon,
+            c, "resolution", f"in (0, horizon = {self.horizon}] s", self.resolution,
+        )  # fmt: skip
+        for name in ("roll_levels", "speed_levels"):
+            v = getattr(self, name)
+            _check(isinstance(v, int) and 1 <= v <= 9, c, name, "an integer in 1..9", v)
+        _check(
+            _finite(self.stale_margin) and 0 <= self.stale_margin <= 50, c, "stale_margin", "in [0, 50] m per step",
+            self.stale_margin,
+        )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """The radio links between the UAVs (:mod:`fwflock.safety.links`). All ours; the paper's are perfect.
+
+    Every UAV broadcasts its state once per decision step; each follower builds its observation
+    (eqs. 2-3) from what it has received: its own state exactly, the others' and the leader's as
+    they arrived over each link.
+    """
+
+    delay: int = 0
+    """Steps between sending and receiving, on every link (a state arrives ``delay`` steps old)."""
+    loss: float = 0.0
+    """Probability that a packet is lost, independently per link and step; the last received value is held."""
+    position_noise: float = 0.0
+    """Standard deviation of the noise on each received x and y [m]."""
+    dead_reckoning: bool = True
+    """Each packet carries its send time, and the receiver carries every received state forward by
+    its age under eq. (1), holding the sender's roll and airspeed (the leader's: its setpoints)."""
+
+    @property
+    def perfect(self) -> bool:
+        return self.delay == 0 and self.loss == 0.0 and self.position_noise == 0.0
+
+    def __post_init__(self) -> None:
+        c = "LinkConfig"
+        _check(isinstance(self.delay, int) and 0 <= self.delay <= 10, c, "delay", "an integer in 0..10 steps", self.delay)
+        _check(_finite(self.loss) and 0.0 <= self.loss < 1.0, c, "loss", "a probability in [0, 1)", self.loss)
+        _check(
+            _finite(self.position_noise) and 0.0 <= self.position_noise <= 100.0,
+            c, "position_noise", "in [0, 100] m", self.position_noise,
+        )  # fmt: skip
+        _check(isinstance(self.dead_reckoning, bool), c, "dead_reckoning", "true or false", self.dead_reckoning)
+
+
 GCS_BACKENDS = ("kinematic", "jsbsim")
 TIME_FACTORS = (1.0, 2.0, 5.0, 10.0)
 

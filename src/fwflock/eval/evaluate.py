@@ -24,9 +24,11 @@ from typing import NamedTuple
 import torch
 from torch import Tensor, nn
 
-from fwflock.config import RewardConfig, ScenarioConfig, SimConfig
+from fwflock.config import LinkConfig, RewardConfig, ScenarioConfig, ShieldConfig, SimConfig
 from fwflock.eval.rollout import Controller, zero_controller
 from fwflock.mdp.env import FlockEnv
+from fwflock.safety.links import Links
+from fwflock.safety.shield import Shield
 
 
 class EvalResult(NamedTuple):
@@ -42,9 +44,11 @@ class EvalResult(NamedTuple):
     """Mean distance of the followers to the leader over the follower-steps [m]."""
     annulus_fraction: Tensor
     """Fraction of follower-steps with d1 <= rho <= d2."""
+    shield_rate: Tensor
+    """Fraction of follower-steps whose action the separation shield replaced (0 without one)."""
 
 
-METRICS = ("reward", "collision_rate", "pair_collision_rate", "mean_rho", "annulus_fraction")
+METRICS = ("reward", "collision_rate", "pair_collision_rate", "mean_rho", "annulus_fraction", "shield_rate")
 
 
 def close_pairs(pos: Tensor, active: Tensor, distance: float) -> tuple[Tensor, Tensor]:
@@ -81,6 +85,8 @@ def evaluate_policy(
     reward: RewardConfig | None = None,
     scenario: ScenarioConfig | None = None,
     leader: str | None = None,
+    shield: ShieldConfig | None = None,
+    links: LinkConfig | None = None,
 ) -> EvalResult:
     """Fly ``episodes`` flocks of ``n_followers`` for ``steps`` steps with deterministic actions.
 
@@ -88,6 +94,9 @@ def evaluate_policy(
     flocks and leader commands (the leader and the disturbances draw from the env's generator in the
     same order whatever the followers do, and whichever ``SimConfig.leader_setpoint_obs``).
     ``policy=None`` holds a = 0 (a do-nothing baseline). ``leader`` overrides ``scenario.leader``.
+    ``shield`` puts the separation shield (:mod:`fwflock.safety.shield`) between the policy and the
+    followers; ``links`` builds each follower's observation from what its radio links delivered
+    (:mod:`fwflock.safety.links`, seeded with ``seed``), while rewards and metrics use the truth.
     """
     act = as_controller(policy)
     reward = reward or RewardConfig()
@@ -98,13 +107,23 @@ def evaluate_policy(
         sc = dataclasses.replace(sc, leader=leader)
     env = FlockEnv(episodes, sim, sc, reward, seed=seed)
     obs = env.reset()
+    guard = Shield(env.flock.sim_cfg, shield) if shield is not None else None
+    radio = Links(links, seed=seed) if links is not None and not links.perfect else None
+    if radio is not None:
+        radio.reset(env.flock)
+        obs = radio.observe(env.flock)
     f64 = torch.float64
     total, coll, count = (torch.zeros(episodes, dtype=f64) for _ in range(3))
     close, pairs = torch.zeros(episodes, dtype=f64), torch.zeros(episodes, dtype=f64)
     rho_sum, inside = torch.zeros(episodes, dtype=f64), torch.zeros(episodes, dtype=f64)
+    shielded = torch.zeros(episodes, dtype=f64)
     with torch.no_grad():
         for _ in range(steps):
-            res = env.step(act(obs))
+            a = act(obs)
+            if guard is not None:
+                a, over = guard(obs, a, None if radio is None else radio.others_age())
+                shielded += over.to(f64).sum(1)
+            res = env.step(a)
             acted = res.acted.to(f64)
             total += (res.reward.total.to(f64) * acted).sum(1)
             coll += (res.reward.collided.to(f64) * acted).sum(1)
@@ -115,13 +134,14 @@ def evaluate_policy(
             c, p = close_pairs(env.flock.state[:, 1:, :2], res.acted, reward.collision_distance)
             close += c
             pairs += p
-            obs = res.obs
+            obs = res.obs if radio is None else radio.observe(env.flock)
     return EvalResult(
         reward=total / count.clamp(min=1),
         collision_rate=100 * coll / count.clamp(min=1),
         pair_collision_rate=100 * close / pairs.clamp(min=1),
         mean_rho=rho_sum / count.clamp(min=1),
         annulus_fraction=inside / count.clamp(min=1),
+        shield_rate=shielded / count.clamp(min=1),
     )
 
 
@@ -144,12 +164,14 @@ def evaluate_table(
     sim: SimConfig | None = None,
     reward: RewardConfig | None = None,
     leaders: tuple[str, ...] = ("random",),
+    shield: ShieldConfig | None = None,
+    links: LinkConfig | None = None,
 ) -> list[dict[str, float | int | str]]:
     """:func:`evaluate_policy` for each leader and each n: the ``results`` rows of ``fwflock evaluate``."""
     rows = []
     for name in leaders:
         for n in followers:
-            res = evaluate_policy(policy, n, episodes, steps, seed, sim, reward, leader=name)
+            res = evaluate_policy(policy, n, episodes, steps, seed, sim, reward, leader=name, shield=shield, links=links)
             rows.append({"leader": name, "followers": n, "episodes": episodes, "steps": steps, **summarize(res)})
     return rows
 

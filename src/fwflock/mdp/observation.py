@@ -104,6 +104,59 @@ def observe(leader: Tensor, leader_setpoint: Tensor, followers: Tensor, active: 
     return Observation(s_e=s_e, s_o=s_o, s_o_mask=s_o_mask, ego_mask=active)
 
 
+def observe_received(
+    own: Tensor, leader: Tensor, leader_setpoint: Tensor, others: Tensor, active: Tensor
+) -> Observation:
+    """Eqs. (2)-(3) from what each follower has received, not from one shared truth.
+
+    Args:
+        own: ``[B, N, 6]`` each follower's own state (known exactly).
+        leader: ``[B, N, 6]`` the leader's state as follower i received it.
+        leader_setpoint: ``[B, N, 2]`` the leader's setpoints as follower i received them.
+        others: ``[B, N, N, 6]`` slot j's state as follower i received it (row i, column j; the
+            diagonal is ignored).
+        active: ``[B, N]`` bool active slots.
+
+    With every view equal to the truth this is :func:`observe` exactly (tested).
+    """
+    b, n = own.shape[:2]
+    fx, fy, fpsi, fphi, fv = own[..., :5].unbind(-1)  # [B, N]
+    lx, ly, lpsi = leader[..., X], leader[..., Y], leader[..., PSI]  # [B, N]
+    cl, sl = torch.cos(lpsi), torch.sin(lpsi)
+    dx, dy = fx - lx, fy - ly
+    ego = active.to(fx.dtype)
+    s_e = stack_features(
+        (
+            (cl * dx + sl * dy) * ego,  # eq. (2), as in observe(), with the leader as received
+            (-sl * dx + cl * dy) * ego,
+            wrap_angle(fpsi - lpsi) * ego,
+            fphi * ego,
+            leader[..., PHI] * ego,
+            leader_setpoint[..., 0] * ego,
+            fv * ego,
+            leader[..., V] * ego,
+            leader_setpoint[..., 1] * ego,
+        )
+    )
+    idx = others_index(n, own.device)  # [N, N-1]
+    rows = torch.arange(n, device=own.device)[:, None].expand(n, n - 1)
+    seen = others[:, rows, idx]  # [B, N, N-1, 6]: every other slot as ego i received it
+    ox, oy = seen[..., X] - fx[..., None], seen[..., Y] - fy[..., None]
+    ce, se = torch.cos(fpsi)[..., None], torch.sin(fpsi)[..., None]
+    s_o_mask = select_others(active) & active[..., None]
+    real = s_o_mask.to(fx.dtype)
+    s_o = stack_features(
+        (
+            (ce * ox + se * oy) * real,  # eq. (3), as in observe()
+            (-se * ox + ce * oy) * real,
+            wrap_angle(seen[..., PSI] - fpsi[..., None]) * real,
+            seen[..., PHI] * real,
+            seen[..., V] * real,
+        )
+    )
+    return Observation(s_e=s_e, s_o=s_o, s_o_mask=s_o_mask, ego_mask=active)
+
+
 def unpad(obs: Observation, flock: int = 0) -> dict[int, tuple[Tensor, Tensor]]:
     """The variable-length view of one flock: ``{slot: (s_e [9], s_o [n_others, 5])}``.
 

@@ -1,0 +1,1 @@
+"""Runtime assurance and imperfect links: the separation shield and the communication model."""

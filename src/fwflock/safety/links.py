@@ -1,0 +1,122 @@
+"""Imperfect radio links: what each follower receives of the others' and the leader's broadcasts.
+
+Every UAV broadcasts its state (the leader: with its setpoints, s_6^e and s_9^e) once per decision
+step. Over each link (sender j, receiver i), independently:
+
+- the packet arrives ``LinkConfig.delay`` steps after it was sent;
+- it is lost with probability ``LinkConfig.loss``, and the receiver holds the last value it got;
+- each received x and y carries Gaussian noise of s.d. ``LinkConfig.position_noise``.
+
+Packets carry their send time. With ``LinkConfig.dead_reckoning`` (the default) the receiver carries
+each received state forward by its age under eq. (1) without disturbance, the sender holding its
+roll and airspeed (the leader: its broadcast setpoints). :attr:`Links.age` is each link's age in
+steps, which the shield turns into extra margin.
+
+A follower knows its own state exactly. A follower that joins introduces itself: its first packet
+to each receiver arrives at once, and a new follower receives everyone's current broadcast. The
+randomness comes from the links' own generator, so a seed gives the same packets for every policy,
+and the flock's generator (initial states, leader, disturbances) draws exactly as without links.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import torch
+from torch import Tensor
+
+from fwflock.config import LinkConfig
+from fwflock.mdp.observation import Observation, observe_received, others_index
+from fwflock.sim.flock import Flock
+from fwflock.sim.kinematics import FixedWingKinematics
+
+MAX_RECKONING = 30
+"""Most steps a received state is carried forward; older ones are used as they are."""
+
+
+class Links:
+    """The links of a batch of flocks; :meth:`observe` gives each follower's observation."""
+
+    def __init__(self, cfg: LinkConfig | None = None, seed: int = 0) -> None:
+        self.cfg = cfg or LinkConfig()
+        self.generator = torch.Generator().manual_seed(seed)
+        self.history: deque = deque(maxlen=self.cfg.delay + 1)
+        self.recv: Tensor | None = None  # [B, N receivers, 1+N senders, 6]
+        self.recv_sp: Tensor | None = None  # [B, N, 2]: the leader's setpoints as received
+        self.member: Tensor | None = None  # [B, N]: who was in the squad at the last step
+        self.age: Tensor | None = None  # [B, N, 1+N]: steps since each received value was measured
+
+    @staticmethod
+    def _broadcast(flock: Flock) -> tuple[Tensor, Tensor, Tensor]:
+        return flock.state.clone(), flock.leader_command.clone(), flock.active.clone()
+
+    def reset(self, flock: Flock) -> None:
+        """Start every link from the current truth (the squad exchanged states before take-off)."""
+        truth = self._broadcast(flock)
+        self.history.clear()
+        for _ in range(self.cfg.delay + 1):
+            self.history.append(truth)
+        b, n = flock.active.shape
+        self.recv = truth[0][:, None].expand(b, n, -1, -1).clone()
+        self.recv_sp = truth[1][:, None].expand(b, n, -1).clone()
+        self.member = truth[2].clone()
+        self.age = torch.zeros(b, n, 1 + n, dtype=torch.long)
+        self.kinematics = FixedWingKinematics(flock.sim_cfg)
+
+    def observe(self, flock: Flock) -> Observation:
+        """Send this step's broadcasts, deliver what arrives, and build eqs. (2)-(3) from it."""
+        if self.recv is None:
+            self.reset(flock)
+        cfg = self.cfg
+        truth, sp, active = self._broadcast(flock)
+        self.history.append((truth, sp, active))
+        sent, sent_sp, sent_active = self.history[0]  # what left `delay` steps ago
+        b, n = active.shape
+        value = sent.clone()
+        fresh = active & ~sent_active  # joined since that packet left: it introduces itself now
+        value[:, 1:][fresh] = truth[:, 1:][fresh]
+        pkt = value[:, None].expand(b, n, -1, -1).clone()  # [B, N, 1+N, 6]
+        if cfg.position_noise > 0:
+            noise = torch.randn(b, n, 1 + n, 2, generator=self.generator, dtype=pkt.dtype) * cfg.position_noise
+            pkt[..., :2] += noise
+        lost = torch.rand(b, n, 1 + n, generator=self.generator) < cfg.loss if cfg.loss > 0 else None
+        new_member = active & ~self.member  # a receiver that just joined hears everyone at once
+        age_pkt = torch.full_like(self.age, cfg.delay)
+        age_pkt[:, :, 1:][fresh[:, None, :].expand(b, n, n)] = 0
+        age_pkt[new_member] = 0
+        if lost is not None:
+            lost &= ~new_member[..., None]
+            lost[:, :, 1:] &= ~fresh[:, None, :]
+            self.recv = torch.where(lost[..., None], self.recv, pkt)
+            self.recv_sp = torch.where(lost[..., 0, None], self.recv_sp, sent_sp[:, None])
+            self.age = torch.where(lost, self.age + 1, age_pkt)
+        else:
+            self.recv = pkt
+            self.recv_sp = sent_sp[:, None].expand(b, n, 2).clone()
+            self.age = age_pkt
+        self.member = active.clone()
+        view = self._reckon() if cfg.dead_reckoning else self.recv
+        return observe_received(truth[:, 1:], view[:, :, 0], self.recv_sp, view[:, :, 1:], active)
+
+    def _reckon(self) -> Tensor:
+        """Every received state carried forward by its age (eq. 1, held roll and airspeed)."""
+        state = self.recv.clone()
+        age = self.age.clamp(max=MAX_RECKONING)
+        top = int(age.max()) if age.numel() else 0
+        if top == 0:
+            return state
+        setpoint = state[..., [3, 4]].clone()
+        setpoint[:, :, 0] = self.recv_sp  # the leader flies its broadcast setpoints
+        eta = torch.zeros((*state.shape[:-1], 3), dtype=state.dtype)
+        for k in range(top):
+            state = torch.where((age > k)[..., None], self.kinematics.step(state, setpoint, eta), state)
+        return state
+
+    def others_age(self) -> Tensor:
+        """``[B, N, N-1]`` the age of each other follower's state in the s^o layout (eq. 3)."""
+        n = self.age.shape[1]
+        rows = torch.arange(n)[:, None].expand(n, n - 1)
+        return self.age[:, :, 1:][:, rows, others_index(n)]
+
+
+__all__ = ["Links"]

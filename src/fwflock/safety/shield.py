@@ -1,0 +1,130 @@
+"""A runtime separation shield: a simplex-style fallback on each follower, decentralized.
+
+Each follower works in its own frame, from its own observation (eqs. 2-3: its roll and airspeed in
+s^e, every other follower's relative position, relative heading, roll and airspeed in s^o), so it
+uses exactly the states it has received. It predicts its closest approach to every other follower
+over ``ShieldConfig.horizon`` seconds with eq. (1) (no disturbance), the others holding their roll
+and airspeed (constant setpoints), itself flying the candidate action through eqs. (4)-(5):
+
+- the candidates are the policy's action and a grid over the action box, ``roll_levels`` x
+  ``speed_levels`` actions evenly from -a to +a (3 x 3: each of -a_r, 0, +a_r with each of
+  -a_v, 0, +a_v), so every manoeuvre lies in the box;
+- when the policy's action keeps the predicted approach at least ``margin`` from every other
+  follower, it flies unchanged;
+- otherwise the follower flies the candidate, among those that keep ``margin``, closest to the
+  policy's action (in units of the box's half-widths); when none does, the one with the widest
+  predicted separation.
+
+Geometrically: a follower about to pass another close turns and/or changes speed away, by the
+least change that restores the margin within the horizon. Both followers of a close pair decide
+alone; each assumes the other holds its roll and airspeed, and each turns away.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+
+import torch
+from torch import Tensor
+
+from fwflock.config import ShieldConfig, SimConfig
+from fwflock.mdp.observation import Observation
+from fwflock.sim.kinematics import FixedWingKinematics, action_bounds, stack_features
+
+
+Controller = Callable[[Observation], Tensor]
+
+
+class Shield:
+    """``shield(obs, actions) -> (safe actions, intervened)`` for a batch of padded observations."""
+
+    def __init__(self, sim: SimConfig | None = None, cfg: ShieldConfig | None = None) -> None:
+        self.sim, self.cfg = sim or SimConfig(), cfg or ShieldConfig()
+        c = self.cfg
+        self.samples = max(1, round(c.horizon / c.resolution))
+        sub = max(1, math.ceil(self.sim.substeps * c.resolution / self.sim.dt))
+        self.kinematics = FixedWingKinematics(dataclasses.replace(self.sim, dt=c.resolution, substeps=sub))
+        a_r, a_v = action_bounds(self.sim)
+        rolls = torch.linspace(-a_r, a_r, c.roll_levels) if c.roll_levels > 1 else torch.zeros(1)
+        speeds = torch.linspace(-a_v, a_v, c.speed_levels) if c.speed_levels > 1 else torch.zeros(1)
+        self.grid = torch.cartesian_prod(rolls, speeds)  # [K, 2]
+        self.scale = torch.tensor([a_r, a_v])
+        self.interventions = 0
+        self.decisions = 0
+
+    def _roll_out(self, state: Tensor, setpoint: Tensor) -> Tensor:
+        """``[..., 6]`` states and held setpoints -> ``[S, ..., 2]`` positions at each sample."""
+        eta = torch.zeros((*state.shape[:-1], 3), dtype=state.dtype)
+        out = []
+        for _ in range(self.samples):
+            state = self.kinematics.step(state, setpoint, eta)
+            out.append(state[..., :2])
+        return torch.stack(out)
+
+    def closest_approach(self, obs: Observation, actions: Tensor, extra: Tensor | None = None) -> Tensor:
+        """``[B, N, K]`` predicted closest approach [m] of each follower to any other follower for
+        each of ``K`` candidate actions ``actions [B, N, K, 2]``; +inf with no other follower.
+        ``extra [B, N, J]`` is subtracted from each other follower's distance (margin for staleness)."""
+        sim, s_e, s_o = self.sim, obs.s_e, obs.s_o
+        dt = s_e.dtype
+        zero = torch.zeros_like(s_e[..., 0])
+        phi, v = s_e[..., 3], s_e[..., 6]  # the ego's own roll and airspeed (s_4^e, s_7^e)
+        own = stack_features((zero, zero, zero, phi, v, zero))  # [B, N, 6]: the ego frame
+        k = actions.shape[2]
+        own = own[:, :, None].expand(-1, -1, k, -1)
+        phi_d = (phi[..., None] + actions[..., 0]).clamp(-sim.roll_bound, sim.roll_bound)  # eq. (4)
+        v_d = (v[..., None] + actions[..., 1]).clamp(sim.v_min, sim.v_max)  # eq. (5)
+        ego_path = self._roll_out(own.contiguous(), torch.stack((phi_d, v_d), -1))  # [S, B, N, K, 2]
+        ox, oy, opsi, ophi, ov = s_o.unbind(-1)  # [B, N, J]: as received, in the ego's frame
+        ov_safe = torch.where(obs.s_o_mask, ov, torch.full_like(ov, sim.v_min))  # padded rows: finite
+        others = stack_features((ox, oy, opsi, ophi, ov_safe, torch.zeros_like(ox)))
+        other_path = self._roll_out(others.contiguous(), torch.stack((ophi, ov_safe), -1))  # [S, B, N, J, 2]
+        d = torch.linalg.vector_norm(ego_path[:, :, :, :, None] - other_path[:, :, :, None], dim=-1)  # [S,B,N,K,J]
+        if extra is not None:
+            d = d - extra[None, :, :, None, :]
+        d = d.masked_fill(~obs.s_o_mask[None, :, :, None, :], math.inf)
+        return d.amin(dim=(0, 4)).to(dt)
+
+    def __call__(self, obs: Observation, actions: Tensor, age: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """The actions to fly ``[B, N, 2]`` and which followers the shield overrode ``[B, N]``.
+
+        ``age [B, N, J]``: steps since each other follower's state was measured (from
+        :meth:`fwflock.safety.links.Links.others_age`); each step adds ``stale_margin``.
+        """
+        m = self.cfg.margin
+        extra = None if age is None else self.cfg.stale_margin * age.to(actions.dtype)
+        act = obs.ego_mask & obs.s_o_mask.any(-1)
+        intervene = act & (self.closest_approach(obs, actions[:, :, None], extra)[..., 0] < m)
+        self.decisions += int(obs.ego_mask.sum())
+        out = actions.clone()
+        if intervene.any():  # the candidates, only for the followers that need them
+            b, i = intervene.nonzero(as_tuple=True)
+            sub = Observation(obs.s_e[b, i][:, None], obs.s_o[b, i][:, None], obs.s_o_mask[b, i][:, None], None)
+            a = actions[b, i]  # [M, 2]
+            grid = self.grid.to(a.dtype)
+            cands = torch.cat((a[:, None], grid.expand(a.shape[0], -1, -1)), dim=1)  # [M, 1+K, 2]
+            sub_extra = None if extra is None else extra[b, i][:, None]
+            sep = self.closest_approach(sub, cands[:, None], sub_extra)[:, 0]  # [M, 1+K]
+            change = ((cands - a[:, None]) / self.scale.to(a.dtype)).abs().sum(-1)
+            score = torch.where(sep >= m, 1e6 - change, sep)  # safe and nearest the policy, else widest
+            out[b, i] = cands[torch.arange(a.shape[0]), score.argmax(-1)]
+            self.interventions += int(b.numel())
+        return out, intervene
+
+    @property
+    def rate(self) -> float:
+        """Share of follower decisions the shield has overridden so far."""
+        return self.interventions / max(1, self.decisions)
+
+    def wrap(self, controller: Controller) -> Controller:
+        """``controller`` with the shield between it and the followers."""
+
+        def act(obs: Observation) -> Tensor:
+            return self(obs, controller(obs))[0]
+
+        return act
+
+
+__all__ = ["Shield"]
