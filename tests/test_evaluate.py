@@ -41,7 +41,7 @@ def test_close_pairs_hand_computed():
 
 def test_summarize_mean_and_variance_over_episodes():
     t = torch.tensor
-    res = EvalResult(t([-1.0, -3.0]), t([0.0, 2.0]), t([0.0, 1.0]), t([50.0, 70.0]), t([1.0, 0.5]))
+    res = EvalResult(t([-1.0, -3.0]), t([0.0, 2.0]), t([0.0, 1.0]), t([50.0, 70.0]), t([1.0, 0.5]), t([0.0, 0.1]))
     s = summarize(res)
     assert s["mean_rho_mean"] == 60.0 and s["mean_rho_var"] == 200.0 and s["annulus_fraction_mean"] == 0.75
     assert s["reward_mean"] == -2.0 and s["reward_var"] == 2.0  # unbiased variance of (-1, -3)

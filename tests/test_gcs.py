@@ -271,3 +271,11 @@ def test_the_jsbsim_backend_flies_joins_and_leaves():
     assert 0.05 < pos[0, 3] < math.radians(20) and 14.5 < pos[0, 4] < 17.0  # the X8 banks and speeds up
     s = f.summary()
     assert s["backend"] == "jsbsim" and s["steps"] == 5 and s["highfi"]["turbulence"] == "none"
+
+
+def test_the_station_can_fly_behind_the_shield():
+    from fwflock.config import ShieldConfig
+
+    f = LiveFlight("rule", GcsConfig(followers=4), seed=0, shield=ShieldConfig(margin=100.0, horizon=1.0))  # always on
+    f.step()
+    assert f.shielded == f.ids() and f.summary()["shield_rate"] == 1.0

@@ -207,19 +207,29 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     leaders, path = _evaluation_args(args)
     ctrl, sim, reward, what = _policy_source(args)
-    rows = evaluate_table(ctrl, args.followers, args.episodes, args.steps, args.seed, sim, reward, leaders)
-    print(f"# {what}; seed {args.seed}; deterministic actions; mean ± std over episodes")
+    shield, links = _shield_config(args), _link_config(args)
+    rows = evaluate_table(
+        ctrl, args.followers, args.episodes, args.steps, args.seed, sim, reward, leaders, shield, links
+    )
+    extras = (", shielded" if shield else "") + ("" if links.perfect else f", links {_describe(links)}")
+    print(f"# {what}{extras}; seed {args.seed}; deterministic actions; mean ± std over episodes")
     print(format_table(rows))
     if path is not None:
         doc = {
             "checkpoint": str(args.checkpoint) if args.checkpoint else None,
             "controller": args.controller or "policy",
             "seed": args.seed,
+            "shield": dataclasses.asdict(shield) if shield else None,
+            "links": dataclasses.asdict(links),
             "results": rows,
         }
         path.write_text(json.dumps(doc, indent=2))
         print(f"json: {path}")
     return 0
+
+
+def _describe(links) -> str:
+    return f"delay {links.delay} step(s), loss {links.loss:g}, position noise {links.position_noise:g} m"
 
 
 def _evaluation_args(args: argparse.Namespace) -> tuple[tuple[str, ...], Path | None]:
@@ -233,6 +243,33 @@ def _evaluation_args(args: argparse.Namespace) -> tuple[tuple[str, ...], Path | 
             raise ConfigError(f"{flag} must be >= 1 (got {val})")
     torch.set_num_threads(args.threads)
     return _leaders(args.leader), (_writable(args.json, "--json") if args.json else None)
+
+
+def _add_shield(p: argparse.ArgumentParser, links: bool = False) -> None:
+    p.add_argument("--shield", action="store_true", help="the runtime separation shield between policy and followers")
+    p.add_argument("--shield-margin", type=float, default=8.0, help="predicted approach that triggers it [m]")
+    p.add_argument("--shield-horizon", type=float, default=4.0, help="its prediction horizon [s]")
+    if links:
+        p.add_argument("--delay", type=int, default=0, help="radio link delay [steps]")
+        p.add_argument("--loss", type=float, default=0.0, help="radio packet loss probability [0, 1)")
+        p.add_argument("--position-noise", type=float, default=0.0, help="noise on received positions, s.d. [m]")
+        p.add_argument("--no-dead-reckoning", action="store_true", help="use received states as they are")
+
+
+def _shield_config(args: argparse.Namespace):
+    """The ShieldConfig that ``--shield`` asks for, or None (validated either way)."""
+    from fwflock.config import ShieldConfig
+
+    cfg = ShieldConfig(margin=args.shield_margin, horizon=args.shield_horizon)
+    return cfg if args.shield else None
+
+
+def _link_config(args: argparse.Namespace):
+    from fwflock.config import LinkConfig
+
+    return LinkConfig(
+        delay=args.delay, loss=args.loss, position_noise=args.position_noise, dead_reckoning=not args.no_dead_reckoning
+    )
 
 
 def _leaders(names: list[str], suite: bool = True) -> tuple[str, ...]:
@@ -280,7 +317,7 @@ def _writable_dir(path_str: str, flag: str) -> Path:
 
 
 # Commands whose --out is a folder, and those whose --out is a file: checked before any work starts.
-OUT_FOLDERS = ("fly", "train", "squad", "reproduce", "highfi", "highfi-check", "highfi-fit")
+OUT_FOLDERS = ("fly", "train", "squad", "reproduce", "highfi", "highfi-check", "highfi-fit", "robustness")
 OUT_FILES = ("package-policy", "export")
 
 
@@ -292,6 +329,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from fwflock.eval.rule import rule_controller
 
     leaders, path = _evaluation_args(args)
+    shield, links = _shield_config(args), _link_config(args)
     names = args.checkpoint or ["rule", *sorted(p.stem for p in SHIPPED.glob("*.safetensors"))]
     sources = {}
     for name in names:  # load every policy first, so that a bad one fails before any work
@@ -303,16 +341,20 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     results = {}
     for name, (ctrl, sim, reward) in sources.items():
         print(f"evaluating {name} ...", file=sys.stderr)
-        results[name] = evaluate_table(ctrl, args.followers, args.episodes, args.steps, args.seed, sim, reward, leaders)
+        results[name] = evaluate_table(
+            ctrl, args.followers, args.episodes, args.steps, args.seed, sim, reward, leaders, shield, links
+        )
+    extras = (", shielded" if shield else "") + ("" if links.perfect else f", links {_describe(links)}")
     print(
-        f"# {args.episodes} flocks per (leader, n), {args.steps} steps, seed {args.seed}; deterministic actions; "
-        "means over flocks"
+        f"# {args.episodes} flocks per (leader, n), {args.steps} steps, seed {args.seed}{extras}; deterministic "
+        "actions; means over flocks"
     )
     for title, metric, digits in (
         ("reward per follower-step, eq. (9)", "reward", 2),
         ("collision rate [%]", "collision_rate", 3),
         ("mean rho [m]", "mean_rho", 1),
         ("fraction of follower-steps in [d1, d2] (information)", "annulus_fraction", 2),
+        *((("share of follower-steps the shield overrode", "shield_rate", 4),) if shield else ()),
     ):
         print(f"\n## {title}\n")
         print(format_comparison(results, metric, digits))
@@ -336,13 +378,24 @@ def _cmd_squad(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     _leaders([args.leader], suite=False)
     ctrl, sim, reward, what = _policy_source(args)
+    guard = None
+    if (shield := _shield_config(args)) is not None:
+        from fwflock.safety.shield import Shield
+
+        guard = Shield(sim, shield)
+        ctrl = guard.wrap(ctrl, record=True)
+        what += ", shielded"
     flight = fly_squad(ctrl, sim, reward, args.seed, args.initial, args.join, args.join_at, args.steps, args.leader)
+    if guard is not None:
+        flight.shielded = guard.record_flock0()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     title = f"{what}: {args.initial} followers, {args.join} join at step {args.join_at}"
     fig = plot_flight(flight, out / "squad.png", reward, title=title if len(title) < 100 else "")
     flight.write_csv(out / "trajectory.csv")
     summary = {"source": what, "seed": args.seed, **flight_summary(flight, reward)}
+    if guard is not None:
+        summary["shield_rate"] = guard.rate
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     print(json.dumps(summary, indent=2))
     print(f"figure: {fig}\ntrajectory: {out / 'trajectory.csv'}\nsummary: {out / 'summary.json'}")
@@ -431,12 +484,22 @@ def _cmd_highfi(args: argparse.Namespace) -> int:
             raise ConfigError(f"--workers must be >= 1 (got {args.workers})")
         for level in args.turbulence:
             HighFiConfig(turbulence=level)  # one line naming the field for a bad level
+        shield = _shield_config(args)
         run_batch(
-            args.checkpoint, args.out, cfg, args.seeds, args.winds, args.onnx, args.workers, turbulences=args.turbulence
+            args.checkpoint,
+            args.out,
+            cfg,
+            args.seeds,
+            args.winds,
+            args.onnx,
+            args.workers,
+            print,
+            args.turbulence,
+            shield,
         )
         print(f"batch: {Path(args.out) / 'batch.md'}")
         return 0
-    summary = run_flight(args.checkpoint, args.out, cfg, args.seed, args.onnx)
+    summary = run_flight(args.checkpoint, args.out, cfg, args.seed, args.onnx, _shield_config(args))
     print(json.dumps({k: v for k, v in summary.items() if k != "highfi"}, indent=2))
     out = Path(args.out)
     print(f"figure: {out / 'highfi.png'}\ntrajectory: {out / 'trajectory.csv'}\nsummary: {out / 'summary.json'}")
@@ -513,6 +576,29 @@ def _add_source(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", choices=EVAL_CONTROLLERS, help="a non-learned controller instead")
 
 
+def _cmd_robustness(args: argparse.Namespace) -> int:
+    from fwflock.eval.policy import load_policy
+    from fwflock.safety.robustness import robustness
+
+    leaders = _leaders(args.leader)
+    if not args.followers or min(args.followers) < 1:
+        raise ConfigError(f"--followers must be integers >= 1 (got {args.followers})")
+    for flag, val in (("--episodes", args.episodes), ("--steps", args.steps), ("--workers", args.workers)):
+        if val < 1:
+            raise ConfigError(f"{flag} must be >= 1 (got {val})")
+    for name in args.checkpoint:
+        if name != "rule":
+            load_policy(name)  # a bad one fails before any work
+    shield = _shield_config(argparse.Namespace(**{**vars(args), "shield": True}))
+    md = robustness(
+        args.out, args.checkpoint, args.followers, args.delays, args.losses, leaders, args.episodes, args.steps,
+        args.seed, shield, args.workers, args.ray, progress=not args.no_progress,
+    )  # fmt: skip
+    print(md.read_text())
+    print(f"report: {md}\njson: {md.with_suffix('.json')}\nheatmap: {md.parent / 'collision_heatmap.png'}")
+    return 0
+
+
 def _cmd_gcs(args: argparse.Namespace) -> int:
     import ipaddress
     import socket
@@ -544,7 +630,7 @@ def _cmd_gcs(args: argparse.Namespace) -> int:
     from fwflock.gcs.server import create_app
 
     torch.set_num_threads(1)
-    flight = LiveFlight(args.checkpoint, cfg, highfi, seed=args.seed)
+    flight = LiveFlight(args.checkpoint, cfg, highfi, seed=args.seed, shield=_shield_config(args))
     url = f"http://{args.host}:{args.port}/"
     if not loopback:
         print(f"fwflock: warning: serving on {args.host}: anyone who can reach this network can fly the leader")
@@ -608,6 +694,7 @@ def build_parser() -> argparse.ArgumentParser:
         "random straight_speed gentle s_turns racetrack orbit jsbsim",
     )
     ev.add_argument("--json", help="write the results here")
+    _add_shield(ev, links=True)
     ev.add_argument("--threads", type=int, default=1, help="torch threads")
     ev.set_defaults(func=_cmd_evaluate)
     cp = sub.add_parser(
@@ -622,6 +709,7 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--steps", type=int, default=180, help="steps per episode")
     cp.add_argument("--seed", type=int, default=0, help="seed of the test flocks (the same for every policy)")
     cp.add_argument("--json", help="write every metric here")
+    _add_shield(cp, links=True)
     cp.add_argument("--threads", type=int, default=1, help="torch threads")
     cp.set_defaults(func=_cmd_compare)
     sq = sub.add_parser("squad", help="the dynamic-squad test (Fig. 5): 4 followers, 4 more join at step 100")
@@ -634,6 +722,7 @@ def build_parser() -> argparse.ArgumentParser:
     sq.add_argument("--steps", type=int, default=200, help="steps (seconds) to fly")
     sq.add_argument("--leader", default="random", help=LEADER_HELP)
     sq.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
+    _add_shield(sq)
     sq.add_argument("--threads", type=int, default=1, help="torch threads")
     sq.set_defaults(func=_cmd_squad)
     rp = sub.add_parser("reproduce", help="train the four embeddings, evaluate them, write Table II and Figs. 4-6")
@@ -673,6 +762,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--turbulence", nargs="+", default=["none"], help="none, light, moderate, severe (Dryden); several with --batch"
     )
     hf.add_argument("--onnx", action="store_true", help="run the followers' policy on ONNX Runtime")
+    _add_shield(hf)
     hf.add_argument("--batch", action="store_true", help="fly every --seeds x --winds and report the spread")
     hf.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds for --batch")
     hf.add_argument("--winds", type=float, nargs="+", default=[0.0, 3.0, 6.0], help="wind speeds for --batch")
@@ -686,6 +776,24 @@ def build_parser() -> argparse.ArgumentParser:
     )
     hfit.add_argument("--out", default="runs/highfi-fit", help="output folder")
     hfit.set_defaults(func=_cmd_highfi_fit)
+    rb = sub.add_parser(
+        "robustness", help="policies and the rule controller under link delay and loss, with and without the shield"
+    )
+    rb.add_argument("--checkpoint", nargs="+", default=["semp", "rule"], help="policies (names, files) and/or 'rule'")
+    rb.add_argument("--out", default="runs/robustness", help="output folder")
+    rb.add_argument("--followers", type=int, nargs="+", default=[4, 8, 12, 16, 20], help="squad sizes n")
+    rb.add_argument("--delays", type=int, nargs="+", default=[0, 1, 2], help="link delays [steps of 1 s]")
+    rb.add_argument("--losses", type=float, nargs="+", default=[0.0, 0.1, 0.3], help="packet loss probabilities")
+    rb.add_argument("--leader", nargs="+", default=["random"], help="leader(s), or 'suite'")
+    rb.add_argument("--episodes", type=int, default=50, help="flocks per cell")
+    rb.add_argument("--steps", type=int, default=180, help="steps per episode")
+    rb.add_argument("--seed", type=int, default=60000, help="seed of the flocks and the packets (shared by every cell)")
+    rb.add_argument("--shield-margin", type=float, default=8.0, help="the shield's margin [m]")
+    rb.add_argument("--shield-horizon", type=float, default=4.0, help="the shield's horizon [s]")
+    rb.add_argument("--workers", type=int, default=2, help="local worker processes")
+    rb.add_argument("--ray", metavar="ADDRESS", help="run the cells on Ray ('local' starts one here)")
+    rb.add_argument("--no-progress", action="store_true", help="no progress bar")
+    rb.set_defaults(func=_cmd_robustness)
     gc = sub.add_parser("gcs", help="ground control station in the browser: you fly the leader, the squad follows")
     gc.add_argument(
         "--checkpoint", default="semp", help="followers' controller: shipped policy name, policy file, or 'rule'"
@@ -702,6 +810,7 @@ def build_parser() -> argparse.ArgumentParser:
     gc.add_argument("--host", default="127.0.0.1", help="address to serve on (default loopback only)")
     gc.add_argument("--port", type=int, default=8765, help="port (default 8765)")
     gc.add_argument("--open", action="store_true", help="open the page in the default browser")
+    _add_shield(gc)
     gc.set_defaults(func=_cmd_gcs)
     nets = sub.add_parser("nets", help="list the set embeddings with the actor's and critic's parameter counts")
     nets.add_argument("--embedding", nargs="+", help="embeddings to list (default: all registered)")

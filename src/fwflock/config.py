@@ -421,7 +421,9 @@ class ShieldConfig:
 
     def __post_init__(self) -> None:
         c = "ShieldConfig"
-        _check(_finite(self.margin) and 0 < self.margin <= 100, c, "margin", "a finite distance in (0, 100] m", self.margin)
+        _check(
+            _finite(self.margin) and 0 < self.margin <= 100, c, "margin", "a finite distance in (0, 100] m", self.margin
+        )
         _check(_finite(self.horizon) and 0 < self.horizon <= 30, c, "horizon", "in (0, 30] s", self.horizon)
         _check(
             _finite(self.resolution) and 0 < self.resolution <= self.horizon,
@@ -461,7 +463,9 @@ class LinkConfig:
 
     def __post_init__(self) -> None:
         c = "LinkConfig"
-        _check(isinstance(self.delay, int) and 0 <= self.delay <= 10, c, "delay", "an integer in 0..10 steps", self.delay)
+        _check(
+            isinstance(self.delay, int) and 0 <= self.delay <= 10, c, "delay", "an integer in 0..10 steps", self.delay
+        )
         _check(_finite(self.loss) and 0.0 <= self.loss < 1.0, c, "loss", "a probability in [0, 1)", self.loss)
         _check(
             _finite(self.position_noise) and 0.0 <= self.position_noise <= 100.0,

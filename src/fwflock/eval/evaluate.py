@@ -171,7 +171,9 @@ def evaluate_table(
     rows = []
     for name in leaders:
         for n in followers:
-            res = evaluate_policy(policy, n, episodes, steps, seed, sim, reward, leader=name, shield=shield, links=links)
+            res = evaluate_policy(
+                policy, n, episodes, steps, seed, sim, reward, leader=name, shield=shield, links=links
+            )
             rows.append({"leader": name, "followers": n, "episodes": episodes, "steps": steps, **summarize(res)})
     return rows
 

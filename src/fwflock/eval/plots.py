@@ -49,6 +49,10 @@ def plot_flight(flight: Flight, path: str | Path, reward: RewardConfig | None = 
         last = max(t for t in steps if act[t, i])
         ax_traj.plot(s[last, i + 1, 0], s[last, i + 1, 1], "o", color=c, ms=5)
         ax_rho.plot(list(steps), rho[:, i], color=c, lw=1)
+    if flight.shielded is not None and flight.shielded.any():
+        t, i = flight.shielded.nonzero()  # the shield's interventions, where the follower was
+        ax_traj.plot(s[t, i + 1, 0], s[t, i + 1, 1], "rx", ms=5, mew=1.2, label=f"shield ({t.size} steps)")
+        ax_gap.plot(t, np.nan_to_num(flight.min_gap()[t], nan=1.0), "rx", ms=4, label="shield active")
     ax_traj.set_xlabel("x [m]")
     ax_traj.set_ylabel("y [m]")
     ax_traj.set_aspect("equal", adjustable="datalim")

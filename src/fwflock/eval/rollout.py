@@ -31,6 +31,8 @@ class Flight:
     """``[T, N]`` eq. (8) per follower per step (0 where inactive)."""
     collided: np.ndarray
     """``[T, N]`` bool collision flags."""
+    shielded: np.ndarray | None = None
+    """``[T, N]`` bool, where the separation shield replaced the policy's action (None: no shield)."""
 
     @property
     def steps(self) -> int:

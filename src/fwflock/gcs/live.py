@@ -19,12 +19,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from fwflock.config import ConfigError, GcsConfig, HighFiConfig, ScenarioConfig, SimConfig
+from fwflock.config import ConfigError, GcsConfig, HighFiConfig, ScenarioConfig, ShieldConfig, SimConfig
 from fwflock.eval.policy import follower_actor
 from fwflock.eval.rollout import Flight
 from fwflock.eval.squad import flight_summary
 from fwflock.mdp.observation import observe, unpad
 from fwflock.mdp.reward import compute_reward
+from fwflock.safety.shield import Shield
 from fwflock.sim.flock import spawn_followers
 from fwflock.sim.kinematics import STATE_DIM, FixedWingKinematics, action_bounds, action_to_setpoint
 
@@ -110,12 +111,19 @@ class LiveFlight:
         cfg: the station's settings (squad size limits, backend).
         highfi: wind, turbulence, altitude and rate of the JSBSim backend.
         seed: seeds the disturbances and the spawn positions; a reset starts from the same seed.
+        shield: the separation shield between the controller and the followers (None: off).
     """
 
     def __init__(
-        self, checkpoint: str = "semp", cfg: GcsConfig | None = None, highfi: HighFiConfig | None = None, seed: int = 0
+        self,
+        checkpoint: str = "semp",
+        cfg: GcsConfig | None = None,
+        highfi: HighFiConfig | None = None,
+        seed: int = 0,
+        shield: ShieldConfig | None = None,
     ) -> None:
         self.cfg, self.highfi, self.seed = cfg or GcsConfig(), highfi or HighFiConfig(), seed
+        self.shield_cfg = shield
         self.set_controller(checkpoint)
         self.world = self.policy_sim  # the dynamics the squad flies: the first controller's SimConfig
         self.scenario = dataclasses.replace(ScenarioConfig(), max_followers=self.cfg.max_followers)
@@ -127,6 +135,7 @@ class LiveFlight:
         self.actor, self.policy_sim, self.reward_cfg, self.controller = follower_actor(checkpoint)
         self.checkpoint = str(checkpoint)
         self.high = torch.tensor(action_bounds(self.policy_sim))
+        self.shield = Shield(self.policy_sim, self.shield_cfg) if self.shield_cfg is not None else None
 
     def reset(self) -> None:
         """Start over: the leader at the origin heading east, wings level at mid airspeed, and
@@ -150,6 +159,9 @@ class LiveFlight:
         self._reward: list[np.ndarray] = []
         self._collided: list[np.ndarray] = []
         self.last_reward = np.full(n, np.nan)
+        self.shielded: list[int] = []  # the followers the shield overrode in the last step
+        self.shield_steps = 0
+        self.follower_steps = 0
         for _ in range(self.cfg.followers):
             self.join()
 
@@ -218,13 +230,21 @@ class LiveFlight:
         obs = observe(now[None, 0], shown[None], now[None, 1:], self.active[None])
         setpoints = now[:, [3, 4]].clone()
         setpoints[0] = self.command
+        acts = torch.zeros(1, self.cfg.max_followers, 2)
         for i, (s_e, s_o) in unpad(obs).items():  # decentralized: one follower at a time
             with torch.no_grad():
                 a = self.actor(s_e[None], s_o[None], torch.ones(1, s_o.shape[0], dtype=torch.bool))[0]
             if not bool(torch.isfinite(a).all()):
                 raise RuntimeError(f"the controller gave follower {i} a non-finite action {a.tolist()}")
-            a = torch.maximum(torch.minimum(a, self.high), -self.high)
-            setpoints[1 + i] = action_to_setpoint(now[1 + i], a, self.policy_sim)
+            acts[0, i] = torch.maximum(torch.minimum(a, self.high), -self.high)
+        self.shielded = []
+        if self.shield is not None:  # each row uses only that follower's own observation
+            acts, over = self.shield(obs, acts)
+            self.shielded = over[0].nonzero().flatten().tolist()
+            self.shield_steps += len(self.shielded)
+        self.follower_steps += self.n_followers
+        for i in self.ids():
+            setpoints[1 + i] = action_to_setpoint(now[1 + i], acts[0, i], self.policy_sim)
         present = torch.cat((torch.ones(1, dtype=torch.bool), self.active))
         self.squad.advance(setpoints, present)
         new = self.squad.states()
@@ -268,6 +288,8 @@ class LiveFlight:
             "seed": self.seed,
             "time_s": self.t * self.world.dt,
             "highfi": dataclasses.asdict(self.highfi) if self.cfg.backend == "jsbsim" else None,
+            "shield": dataclasses.asdict(self.shield_cfg) if self.shield_cfg is not None else None,
+            "shield_rate": self.shield_steps / max(1, self.follower_steps),
             **flight_summary(self.flight(), self.reward_cfg),
         }
 

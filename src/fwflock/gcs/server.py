@@ -245,6 +245,8 @@ class Station:
             "rho": [round(float(r), 3) for r in rho],
             "min_distance": None if math.isnan(gap) else round(gap, 3),
             "collision": bool(gap < f.reward_cfg.collision_distance),
+            "shield": f.shield is not None,
+            "shielded": f.shielded,
             "clients": len(self.clients),
             "budget": {
                 "step_ms_mean": round(float(steps_ms.mean()), 2),

@@ -17,12 +17,13 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from fwflock.config import HighFiConfig, RewardConfig, ScenarioConfig, SimConfig
+from fwflock.config import HighFiConfig, RewardConfig, ScenarioConfig, ShieldConfig, SimConfig
 from fwflock.eval.rollout import Flight
 from fwflock.highfi.uav import X8, LocalFrame
 from fwflock.mdp.env import FlockEnv
 from fwflock.mdp.observation import observe, unpad
 from fwflock.mdp.reward import compute_reward
+from fwflock.safety.shield import Shield
 from fwflock.sim.kinematics import action_bounds, action_to_setpoint
 
 Actor = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
@@ -74,8 +75,10 @@ def fly_highfi(
     scenario: ScenarioConfig | None = None,
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
+    shield: ShieldConfig | None = None,
 ) -> HighFiFlight:
-    """Fly one JSBSim flight of ``cfg.duration`` seconds with ``actor`` on every follower."""
+    """Fly one JSBSim flight of ``cfg.duration`` seconds with ``actor`` on every follower
+    (behind the separation shield, :mod:`fwflock.safety.shield`, with ``shield``)."""
     cfg, sim = cfg or HighFiConfig(), sim or SimConfig()
     reward, scenario = reward or RewardConfig(), scenario or ScenarioConfig()
     steps = round(cfg.duration / sim.dt)
@@ -101,7 +104,8 @@ def fly_highfi(
     high = torch.tensor(action_bounds(sim))  # the action box (a_r, a_v), Sec. II-C-2
     n = cfg.followers
     active = torch.ones(1, n, dtype=torch.bool)
-    states, alts, rewards, collided = [], [], [], []
+    states, alts, rewards, collided, shielded = [], [], [], [], []
+    guard = Shield(sim, shield) if shield is not None else None
 
     def read() -> torch.Tensor:
         rows = [(*u.state(), 0.0) for u in uavs]
@@ -120,11 +124,16 @@ def fly_highfi(
         # in the last one, as the policy was trained (SimConfig.leader_setpoint_obs).
         shown = lsp if preview else flown
         obs = observe(now[None, 0], shown[None], now[None, 1:], active)
+        acts = torch.zeros(1, n, 2)
         for i, (s_e, s_o) in unpad(obs).items():  # each follower decides alone, from its own view
             with torch.no_grad():
                 a = actor(s_e[None], s_o[None], torch.ones(1, s_o.shape[0], dtype=torch.bool))[0]
-            a = torch.maximum(torch.minimum(a, high), -high)
-            phi_d, v_d = action_to_setpoint(now[1 + i], a, sim).tolist()
+            acts[0, i] = torch.maximum(torch.minimum(a, high), -high)
+        if guard is not None:  # each row uses only that follower's own observation
+            acts, over = guard(obs, acts)
+            shielded.append(over[0].numpy())
+        for i in range(n):
+            phi_d, v_d = action_to_setpoint(now[1 + i], acts[0, i], sim).tolist()
             uavs[1 + i].set_setpoints(phi_d, v_d)
         for u in uavs:
             u.run(sim.dt)
@@ -142,6 +151,7 @@ def fly_highfi(
         active=np.ones((steps + 1, n), dtype=bool),
         reward=np.stack(rewards),
         collided=np.stack(collided),
+        shielded=np.stack(shielded) if guard is not None else None,
     )
     return HighFiFlight(flight, np.array(alts), wall, steps * sim.dt)
 

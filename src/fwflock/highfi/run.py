@@ -11,10 +11,12 @@ from typing import Any
 
 import numpy as np
 
-from fwflock.config import HighFiConfig
+from fwflock.config import HighFiConfig, ShieldConfig
 
 
-def run_flight(checkpoint: str, out: str | Path, cfg: HighFiConfig, seed: int = 0, onnx: bool = False) -> dict:
+def run_flight(
+    checkpoint: str, out: str | Path, cfg: HighFiConfig, seed: int = 0, onnx: bool = False, shield=None
+) -> dict:
     """Fly once; write the figure, ``trajectory.csv`` and ``summary.json`` into ``out``; return the summary."""
     import torch
 
@@ -27,7 +29,7 @@ def run_flight(checkpoint: str, out: str | Path, cfg: HighFiConfig, seed: int = 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     actor, sim, reward, name = follower_actor(checkpoint, onnx_path=out / "actor.onnx" if onnx else None)
-    hf = fly_highfi(actor, cfg, sim, reward, seed=seed)
+    hf = fly_highfi(actor, cfg, sim, reward, seed=seed, shield=shield)
     title = (
         f"JSBSim X8 x {cfg.followers + 1}, {name}; "
         f"wind {cfg.wind_speed:g} m/s from {cfg.wind_from:g} deg, turbulence {cfg.turbulence}"
@@ -45,6 +47,8 @@ def run_flight(checkpoint: str, out: str | Path, cfg: HighFiConfig, seed: int = 
         "altitude_max": float(hf.altitude.max()),
         "wall_s": hf.wall_s,
         "real_time_factor": hf.real_time_factor,
+        "shield": dataclasses.asdict(shield) if shield is not None else None,
+        "shield_rate": float(hf.flight.shielded.mean()) if hf.flight.shielded is not None else 0.0,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     return summary
@@ -52,7 +56,8 @@ def run_flight(checkpoint: str, out: str | Path, cfg: HighFiConfig, seed: int = 
 
 def _batch_job(spec: dict[str, Any]) -> dict:
     cfg = HighFiConfig(**{**spec["cfg"], "leader_roll_schedule": tuple(spec["cfg"]["leader_roll_schedule"])})
-    return run_flight(spec["checkpoint"], spec["out"], cfg, spec["seed"], spec["onnx"])
+    shield = ShieldConfig(**spec["shield"]) if spec.get("shield") else None
+    return run_flight(spec["checkpoint"], spec["out"], cfg, spec["seed"], spec["onnx"], shield)
 
 
 def run_batch(
@@ -65,6 +70,7 @@ def run_batch(
     workers: int = 2,
     log=print,
     turbulences: list[str] | None = None,
+    shield: ShieldConfig | None = None,
 ) -> Path:
     """Every (turbulence, wind speed, seed) flight, then the summary's mean and spread per
     (turbulence, wind speed). ``turbulences`` defaults to ``[cfg.turbulence]``."""
@@ -79,6 +85,7 @@ def run_batch(
             "cfg": dataclasses.asdict(dataclasses.replace(cfg, wind_speed=w, turbulence=tb)),
             "seed": s,
             "onnx": onnx,
+            "shield": dataclasses.asdict(shield) if shield is not None else None,
         }
         for tb in turbulences
         for w in winds
@@ -87,6 +94,8 @@ def run_batch(
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
         results = list(pool.map(_batch_job, specs))
     keys = ("reward", "mean_rho", "fraction_in_annulus", "min_distance", "collisions", "real_time_factor")
+    if shield is not None:
+        keys = (*keys, "shield_rate")
     lines = [
         f"# JSBSim transfer batch: {len(seeds)} seeds x wind speeds {winds} x turbulence {turbulences}",
         "",

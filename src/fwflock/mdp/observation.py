@@ -119,7 +119,7 @@ def observe_received(
 
     With every view equal to the truth this is :func:`observe` exactly (tested).
     """
-    b, n = own.shape[:2]
+    n = own.shape[1]
     fx, fy, fpsi, fphi, fv = own[..., :5].unbind(-1)  # [B, N]
     lx, ly, lpsi = leader[..., X], leader[..., Y], leader[..., PSI]  # [B, N]
     cl, sl = torch.cos(lpsi), torch.sin(lpsi)

@@ -33,7 +33,6 @@ from fwflock.config import ShieldConfig, SimConfig
 from fwflock.mdp.observation import Observation
 from fwflock.sim.kinematics import FixedWingKinematics, action_bounds, stack_features
 
-
 Controller = Callable[[Observation], Tensor]
 
 
@@ -53,6 +52,7 @@ class Shield:
         self.scale = torch.tensor([a_r, a_v])
         self.interventions = 0
         self.decisions = 0
+        self.record: list[Tensor] | None = None
 
     def _roll_out(self, state: Tensor, setpoint: Tensor) -> Tensor:
         """``[..., 6]`` states and held setpoints -> ``[S, ..., 2]`` positions at each sample."""
@@ -118,13 +118,27 @@ class Shield:
         """Share of follower decisions the shield has overridden so far."""
         return self.interventions / max(1, self.decisions)
 
-    def wrap(self, controller: Controller) -> Controller:
-        """``controller`` with the shield between it and the followers."""
+    def wrap(self, controller: Controller, record: bool = False) -> Controller:
+        """``controller`` with the shield between it and the followers; ``record`` keeps flock 0's
+        interventions of every call (:meth:`record_flock0`)."""
+        if record:
+            self.record = []
 
         def act(obs: Observation) -> Tensor:
-            return self(obs, controller(obs))[0]
+            out, over = self(obs, controller(obs))
+            if self.record is not None:
+                self.record.append(over[0].clone())
+            return out
 
         return act
+
+    def record_flock0(self):
+        """``[T, N]`` numpy bool: where the shield overrode flock 0's followers, step by step."""
+        import numpy as np
+
+        if not self.record:
+            return np.zeros((0, 0), dtype=bool)
+        return torch.stack(self.record).cpu().numpy()
 
 
 __all__ = ["Shield"]

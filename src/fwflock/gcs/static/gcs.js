@@ -86,7 +86,7 @@ function onState(m) {
   const L = m.leader, deg = 180 / Math.PI;
   $("roll-sp").textContent = m.command[0].toFixed(1); $("roll").textContent = (L[3] * deg).toFixed(1);
   $("v-sp").textContent = m.command[1].toFixed(1); $("v").textContent = L[4].toFixed(1);
-  $("squad").textContent = `${m.followers.length} followers, ${m.controller_name}`;
+  $("squad").textContent = `${m.followers.length} followers, ${m.controller_name}${m.shield ? `, shield on (${m.shielded.length} now)` : ""}`;
   $("time").textContent = `${m.t.toFixed(1)} s (step ${m.step})${m.paused ? ", paused" : ""}`;
   $("factor").textContent = `${m.time_factor}×`;
   $("time-factor").value = String(m.time_factor);
@@ -181,7 +181,13 @@ function draw() {
     polyline(trails.lead, "rgba(255,255,255,0.5)");
     for (const [id, tr] of trails.byId) polyline(tr, COLORS[id % COLORS.length] + "88");
     const size = 9 * (window.devicePixelRatio || 1);
-    for (const f of m.followers) glyph(f[1], f[2], f[3], COLORS[f[0] % COLORS.length], size);
+    for (const f of m.followers) {
+      glyph(f[1], f[2], f[3], COLORS[f[0] % COLORS.length], size);
+      if (m.shielded.includes(f[0])) { // the shield flew this follower in the last step
+        const [sx, sy] = toScreen(f[1], f[2]);
+        ctx.beginPath(); ctx.arc(sx, sy, size * 1.6, 0, 2 * Math.PI); ctx.strokeStyle = "#ff5252"; ctx.lineWidth = 2; ctx.stroke();
+      }
+    }
     glyph(L[0], L[1], L[2], "#ffffff", size * 1.3);
     scaleBar();
     gcs.draws++;

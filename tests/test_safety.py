@@ -1,0 +1,198 @@
+"""The separation shield and the radio-link model (fwflock.safety)."""
+
+import json
+import math
+
+import pytest
+import torch
+
+from fwflock.cli import main
+from fwflock.config import ConfigError, LinkConfig, ScenarioConfig, ShieldConfig, SimConfig
+from fwflock.eval.evaluate import evaluate_policy
+from fwflock.mdp.env import FlockEnv
+from fwflock.mdp.observation import Observation, observe_received
+from fwflock.safety.links import Links
+from fwflock.safety.shield import Shield
+
+SIM = SimConfig()
+
+
+def _pair(other, phi=0.0, v=15.0):
+    """One ego (in its own frame) and one other follower ``other = (x, y, dpsi, phi_j, v_j)``."""
+    s_e = torch.zeros(1, 1, 9)
+    s_e[..., 3], s_e[..., 6] = phi, v
+    s_o = torch.tensor(other, dtype=torch.float32).view(1, 1, 1, 5)
+    return Observation(s_e, s_o, torch.ones(1, 1, 1, dtype=torch.bool), torch.ones(1, 1, dtype=torch.bool))
+
+
+def _approach(obs, action=(0.0, 0.0)):
+    return float(Shield(SIM).closest_approach(obs, torch.tensor(action).view(1, 1, 1, 2))[0, 0, 0])
+
+
+def test_closest_approach_head_on_crossing_and_parallel():
+    # Samples every 0.25 s over 4 s; straight flight is integrated exactly.
+    # Head-on from 100 m at 15 + 15 m/s: |100 - 30 t| is smallest at t = 3.25 s: 2.5 m.
+    assert _approach(_pair((100.0, 0.0, math.pi, 0.0, 15.0))) == pytest.approx(2.5, abs=1e-3)
+    # Crossing at right angles, both reaching (50, 0) at t = 3.33 s: sqrt(2) |50 - 15 t| at t = 3.25 s.
+    assert _approach(_pair((50.0, -50.0, math.pi / 2, 0.0, 15.0))) == pytest.approx(math.sqrt(2) * 1.25, abs=1e-3)
+    # Side by side, same heading and speed: 30 m all along.
+    assert _approach(_pair((0.0, 30.0, 0.0, 0.0, 15.0))) == pytest.approx(30.0, abs=1e-4)
+    # 20 m ahead and 1 m/s slower: the gap shrinks from 20 to 20 - 4 = 16 m over the horizon (each
+    # holds its airspeed, so eq. (1)'s airspeed lag is not involved).
+    assert _approach(_pair((20.0, 0.0, 0.0, 0.0, 14.0))) == pytest.approx(16.0, abs=1e-3)
+
+
+def test_closest_approach_turning_on_one_circle_under_eq1():
+    # Both at 20 deg of bank (held), 15 m/s: they fly one circle of radius v^2 / (g tan phi),
+    # clockwise (eq. 1: dpsi/dt = -(g / v) tan phi); the one ahead by theta stays 2 R sin(theta / 2) away.
+    phi, v, theta = math.radians(20), 15.0, 0.6
+    r = v * v / (SIM.g * math.tan(phi))
+    other = (r * math.sin(theta), -r + r * math.cos(theta), -theta, phi, v)
+    assert _approach(_pair(other, phi=phi, v=v)) == pytest.approx(2 * r * math.sin(theta / 2), rel=1e-4)
+
+
+def test_the_shield_turns_away_head_on_and_stays_silent_far_apart():
+    sh = Shield(SIM)
+    head_on = _pair((60.0, 0.0, math.pi, 0.0, 15.0))
+    a = torch.zeros(1, 1, 2)
+    out, over = sh(head_on, a)
+    assert bool(over[0, 0]) and not torch.equal(out, a)
+    bound = torch.tensor([SIM.max_roll_action, SIM.max_speed_action])
+    assert (out.abs() <= bound + 1e-7).all()  # within the action box
+    assert _approach(head_on, tuple(out[0, 0].tolist())) > _approach(head_on)  # and it opens the gap
+    far = _pair((1000.0, 0.0, math.pi, 0.0, 15.0))
+    out, over = sh(far, a)
+    assert not bool(over[0, 0]) and torch.equal(out, a) and sh.interventions == 1 and sh.decisions == 2
+
+
+def test_shielded_actions_stay_in_the_box_for_random_squads():
+    env = FlockEnv(16, SIM, ScenarioConfig(min_followers=8, max_followers=8, init_radius_min=5, init_radius_max=40),
+                   seed=3)  # fmt: skip
+    obs = env.reset()
+    a = (torch.rand(16, 8, 2) * 2 - 1) * torch.tensor([SIM.max_roll_action, SIM.max_speed_action]) * 1.0
+    out, over = Shield(SIM)(obs, a)
+    assert over.any()
+    assert (out[..., 0].abs() <= SIM.max_roll_action + 1e-7).all() and (out[..., 1].abs() <= 1.0 + 1e-7).all()
+    assert torch.equal(out[~over], a[~over])
+
+
+def test_perfect_links_give_the_papers_observation_exactly():
+    env = FlockEnv(4, SIM, ScenarioConfig(min_followers=5, max_followers=5), seed=1)
+    env.reset()
+    f = env.flock
+    n = f.active.shape[1]
+    ref = env.observe()
+    got = observe_received(
+        f.follower_state, f.leader_state[:, None].expand(-1, n, -1), f.leader_command[:, None].expand(-1, n, -1),
+        f.follower_state[:, None].expand(-1, n, -1, -1), f.active,
+    )  # fmt: skip
+    for a, b in zip(ref, got):
+        assert torch.equal(a, b)
+    links = Links(LinkConfig(), seed=0)
+    links.reset(f)
+    for a, b in zip(ref, links.observe(f)):
+        assert torch.equal(a, b)
+
+
+def _fly(cfg, steps=8, seed=0):
+    env = FlockEnv(2, SIM, ScenarioConfig(min_followers=4, max_followers=4), seed=5)
+    env.reset()
+    links = Links(cfg, seed=seed)
+    links.reset(env.flock)
+    truth, got, ages = [env.flock.state.clone()], [], []
+    for _ in range(steps):
+        env.step(torch.zeros(2, 4, 2))
+        truth.append(env.flock.state.clone())
+        links.observe(env.flock)
+        got.append(links.recv.clone())
+        ages.append(links.age.clone())
+    return truth, got, ages
+
+
+def test_a_delayed_link_delivers_the_state_sent_delay_steps_before():
+    truth, got, ages = _fly(LinkConfig(delay=2, dead_reckoning=False))
+    for t in range(2, 8):  # got[t - 1] is what arrived at step t
+        for i in range(4):
+            assert torch.equal(got[t - 1][:, i], truth[t - 2])  # every sender, to every receiver
+        assert (ages[t - 1] == 2).all()
+
+
+def test_a_lost_packet_holds_the_last_value_and_the_losses_follow_the_seed():
+    cfg = LinkConfig(loss=0.4, dead_reckoning=False)
+    truth, got, ages = _fly(cfg, steps=12)
+    again = _fly(cfg, steps=12)[1]
+    assert all(torch.equal(a, b) for a, b in zip(got, again))  # same seed, same packets
+    other = _fly(cfg, steps=12, seed=1)[1]
+    assert not all(torch.equal(a, b) for a, b in zip(got, other))
+    held = fresh = 0
+    for t in range(1, 12):
+        now, before = got[t], got[t - 1]
+        arrived = (now == truth[t + 1][:, None]).all(-1)  # [B, N, 1+N]
+        kept = (now == before).all(-1)
+        assert (arrived | kept).all()  # each link has either the new packet or the last value
+        held += int((kept & ~arrived & (ages[t] > 0)).sum())
+        fresh += int(arrived.sum())
+        assert torch.equal(ages[t] == 0, arrived & ~(kept & (ages[t] > 0)))
+    assert held > 0 and fresh > 0
+    rate = held / (held + fresh)
+    assert 0.25 < rate < 0.55  # about the 40 % asked for
+
+
+def test_dead_reckoning_carries_a_delayed_state_to_the_present():
+    env = FlockEnv(2, SIM, ScenarioConfig(min_followers=4, max_followers=4), seed=5)
+    env.reset()
+    raw, dr = Links(LinkConfig(delay=1, dead_reckoning=False)), Links(LinkConfig(delay=1))
+    raw.reset(env.flock)
+    dr.reset(env.flock)
+    errs = []
+    for _ in range(8):
+        env.step(torch.zeros(2, 4, 2))
+        ref = env.observe()
+        e_raw = (raw.observe(env.flock).s_o - ref.s_o)[..., :2].norm(dim=-1).mean()
+        e_dr = (dr.observe(env.flock).s_o - ref.s_o)[..., :2].norm(dim=-1).mean()
+        errs.append((float(e_raw), float(e_dr)))
+    assert all(d < 0.2 * r for r, d in errs[1:])  # 1 s stale: ~15 m off, carried forward: within ~1 m
+
+
+def test_the_shield_brings_a_close_squad_to_no_collisions_at_small_cost():
+    from fwflock.eval.policy import load_policy
+
+    pol = load_policy("semp")
+    kw = dict(episodes=40, steps=120, seed=77, sim=pol.sim, scenario=ScenarioConfig(init_radius_min=20))
+    free = evaluate_policy(pol.actor, 12, **kw)
+    safe = evaluate_policy(pol.actor, 12, shield=ShieldConfig(), **kw)
+    assert float(free.collision_rate.mean()) > 0 and float(safe.collision_rate.mean()) == 0.0
+    assert float(safe.shield_rate.mean()) > 0
+    assert float(safe.reward.mean()) > float(free.reward.mean()) * 1.05  # rewards are negative: within 5 %
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--delay", "-1"], "LinkConfig.delay"),
+        (["--loss", "1.5"], "LinkConfig.loss"),
+        (["--loss", "nan"], "LinkConfig.loss"),
+        (["--position-noise", "-2"], "LinkConfig.position_noise"),
+        (["--shield", "--shield-margin", "nan"], "ShieldConfig.margin"),
+        (["--shield", "--shield-horizon", "0"], "ShieldConfig.horizon"),
+    ],
+)
+def test_bad_link_and_shield_settings_exit_2(args, needle, capsys):
+    assert main(["evaluate", "--controller", "rule", "--followers", "4", "--episodes", "2", "--steps", "3", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1
+    with pytest.raises(ConfigError):
+        ShieldConfig(margin=-1.0)
+
+
+def test_robustness_writes_its_grid(tmp_path, capsys):
+    out = tmp_path / "rb"
+    args = ["robustness", "--checkpoint", "rule", "--followers", "4", "--delays", "0", "1", "--losses", "0", "0.3"]
+    args += ["--episodes", "3", "--steps", "20", "--workers", "1", "--no-progress", "--out", str(out)]
+    assert main(args) == 0
+    doc = json.loads((out / "robustness.json").read_text())
+    cells = {(r["delay"], r["loss"], r["shielded"]) for r in doc["rows"]}
+    assert len(doc["rows"]) == 8 and len(cells) == 8
+    assert (out / "collision_heatmap.png").stat().st_size > 10_000
+    assert "| rule | on | random | 4 |" in (out / "robustness.md").read_text()
+    assert main(["robustness", "--checkpoint", "rule", "--delays", "-1", "--out", str(tmp_path / "x")]) == 2
