@@ -196,3 +196,15 @@ def test_robustness_writes_its_grid(tmp_path, capsys):
     assert (out / "collision_heatmap.png").stat().st_size > 10_000
     assert "| rule | on | random | 4 |" in (out / "robustness.md").read_text()
     assert main(["robustness", "--checkpoint", "rule", "--delays", "-1", "--out", str(tmp_path / "x")]) == 2
+
+
+def test_jsbsim_flights_take_the_links_and_the_shield(tmp_path):
+    pytest.importorskip("jsbsim", reason="needs JSBSim: pip install 'fwflock[highfi]'")
+    from fwflock.config import HighFiConfig
+    from fwflock.highfi.run import run_flight
+
+    cfg = HighFiConfig(followers=3, duration=20.0)
+    perfect = run_flight("rule", tmp_path / "a", cfg, seed=2)
+    linked = run_flight("rule", tmp_path / "b", cfg, seed=2, shield=ShieldConfig(), links=LinkConfig(delay=1, loss=0.3))
+    assert linked["links"]["delay"] == 1 and 0.0 <= linked["shield_rate"] <= 1.0 and perfect["shield_rate"] == 0.0
+    assert linked["mean_rho"] != perfect["mean_rho"] and math.isfinite(linked["reward"])

@@ -499,7 +499,7 @@ def _cmd_highfi(args: argparse.Namespace) -> int:
         )
         print(f"batch: {Path(args.out) / 'batch.md'}")
         return 0
-    summary = run_flight(args.checkpoint, args.out, cfg, args.seed, args.onnx, _shield_config(args))
+    summary = run_flight(args.checkpoint, args.out, cfg, args.seed, args.onnx, _shield_config(args), _link_config(args))
     print(json.dumps({k: v for k, v in summary.items() if k != "highfi"}, indent=2))
     out = Path(args.out)
     print(f"figure: {out / 'highfi.png'}\ntrajectory: {out / 'trajectory.csv'}\nsummary: {out / 'summary.json'}")
@@ -762,7 +762,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--turbulence", nargs="+", default=["none"], help="none, light, moderate, severe (Dryden); several with --batch"
     )
     hf.add_argument("--onnx", action="store_true", help="run the followers' policy on ONNX Runtime")
-    _add_shield(hf)
+    _add_shield(hf, links=True)
     hf.add_argument("--batch", action="store_true", help="fly every --seeds x --winds and report the spread")
     hf.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds for --batch")
     hf.add_argument("--winds", type=float, nargs="+", default=[0.0, 3.0, 6.0], help="wind speeds for --batch")

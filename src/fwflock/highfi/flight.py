@@ -13,16 +13,18 @@ import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 import torch
 
-from fwflock.config import HighFiConfig, RewardConfig, ScenarioConfig, ShieldConfig, SimConfig
+from fwflock.config import HighFiConfig, LinkConfig, RewardConfig, ScenarioConfig, ShieldConfig, SimConfig
 from fwflock.eval.rollout import Flight
 from fwflock.highfi.uav import X8, LocalFrame
 from fwflock.mdp.env import FlockEnv
 from fwflock.mdp.observation import observe, unpad
 from fwflock.mdp.reward import compute_reward
+from fwflock.safety.links import Links
 from fwflock.safety.shield import Shield
 from fwflock.sim.kinematics import action_bounds, action_to_setpoint
 
@@ -76,9 +78,11 @@ def fly_highfi(
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
     shield: ShieldConfig | None = None,
+    links: LinkConfig | None = None,
 ) -> HighFiFlight:
     """Fly one JSBSim flight of ``cfg.duration`` seconds with ``actor`` on every follower
-    (behind the separation shield, :mod:`fwflock.safety.shield`, with ``shield``)."""
+    (behind the separation shield, :mod:`fwflock.safety.shield`, with ``shield``; each follower
+    observing through the radio links of :mod:`fwflock.safety.links`, seeded with ``seed``, with ``links``)."""
     cfg, sim = cfg or HighFiConfig(), sim or SimConfig()
     reward, scenario = reward or RewardConfig(), scenario or ScenarioConfig()
     steps = round(cfg.duration / sim.dt)
@@ -106,6 +110,7 @@ def fly_highfi(
     active = torch.ones(1, n, dtype=torch.bool)
     states, alts, rewards, collided, shielded = [], [], [], [], []
     guard = Shield(sim, shield) if shield is not None else None
+    radio = Links(links, seed=seed) if links is not None and not links.perfect else None
 
     def read() -> torch.Tensor:
         rows = [(*u.state(), 0.0) for u in uavs]
@@ -124,13 +129,18 @@ def fly_highfi(
         # in the last one, as the policy was trained (SimConfig.leader_setpoint_obs).
         shown = lsp if preview else flown
         obs = observe(now[None, 0], shown[None], now[None, 1:], active)
+        if radio is not None:  # what each follower received instead of the truth
+            squad = SimpleNamespace(state=now[None], leader_command=shown[None], active=active, sim_cfg=sim)
+            if k == 0:
+                radio.reset(squad)
+            obs = radio.observe(squad)
         acts = torch.zeros(1, n, 2)
         for i, (s_e, s_o) in unpad(obs).items():  # each follower decides alone, from its own view
             with torch.no_grad():
                 a = actor(s_e[None], s_o[None], torch.ones(1, s_o.shape[0], dtype=torch.bool))[0]
             acts[0, i] = torch.maximum(torch.minimum(a, high), -high)
         if guard is not None:  # each row uses only that follower's own observation
-            acts, over = guard(obs, acts)
+            acts, over = guard(obs, acts, None if radio is None else radio.others_age())
             shielded.append(over[0].numpy())
         for i in range(n):
             phi_d, v_d = action_to_setpoint(now[1 + i], acts[0, i], sim).tolist()

@@ -11,11 +11,11 @@ from typing import Any
 
 import numpy as np
 
-from fwflock.config import HighFiConfig, ShieldConfig
+from fwflock.config import HighFiConfig, LinkConfig, ShieldConfig
 
 
 def run_flight(
-    checkpoint: str, out: str | Path, cfg: HighFiConfig, seed: int = 0, onnx: bool = False, shield=None
+    checkpoint: str, out: str | Path, cfg: HighFiConfig, seed: int = 0, onnx: bool = False, shield=None, links=None
 ) -> dict:
     """Fly once; write the figure, ``trajectory.csv`` and ``summary.json`` into ``out``; return the summary."""
     import torch
@@ -29,7 +29,7 @@ def run_flight(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     actor, sim, reward, name = follower_actor(checkpoint, onnx_path=out / "actor.onnx" if onnx else None)
-    hf = fly_highfi(actor, cfg, sim, reward, seed=seed, shield=shield)
+    hf = fly_highfi(actor, cfg, sim, reward, seed=seed, shield=shield, links=links)
     title = (
         f"JSBSim X8 x {cfg.followers + 1}, {name}; "
         f"wind {cfg.wind_speed:g} m/s from {cfg.wind_from:g} deg, turbulence {cfg.turbulence}"
@@ -48,6 +48,7 @@ def run_flight(
         "wall_s": hf.wall_s,
         "real_time_factor": hf.real_time_factor,
         "shield": dataclasses.asdict(shield) if shield is not None else None,
+        "links": dataclasses.asdict(links) if links is not None else None,
         "shield_rate": float(hf.flight.shielded.mean()) if hf.flight.shielded is not None else 0.0,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -57,7 +58,8 @@ def run_flight(
 def _batch_job(spec: dict[str, Any]) -> dict:
     cfg = HighFiConfig(**{**spec["cfg"], "leader_roll_schedule": tuple(spec["cfg"]["leader_roll_schedule"])})
     shield = ShieldConfig(**spec["shield"]) if spec.get("shield") else None
-    return run_flight(spec["checkpoint"], spec["out"], cfg, spec["seed"], spec["onnx"], shield)
+    links = LinkConfig(**spec["links"]) if spec.get("links") else None
+    return run_flight(spec["checkpoint"], spec["out"], cfg, spec["seed"], spec["onnx"], shield, links)
 
 
 def run_batch(
@@ -71,6 +73,7 @@ def run_batch(
     log=print,
     turbulences: list[str] | None = None,
     shield: ShieldConfig | None = None,
+    links: LinkConfig | None = None,
 ) -> Path:
     """Every (turbulence, wind speed, seed) flight, then the summary's mean and spread per
     (turbulence, wind speed). ``turbulences`` defaults to ``[cfg.turbulence]``."""
@@ -86,6 +89,7 @@ def run_batch(
             "seed": s,
             "onnx": onnx,
             "shield": dataclasses.asdict(shield) if shield is not None else None,
+            "links": dataclasses.asdict(links) if links is not None else None,
         }
         for tb in turbulences
         for w in winds
