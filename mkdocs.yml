@@ -41,6 +41,7 @@ nav:
       - Evaluation: evaluation.md
       - Transfer to JSBSim: jsbsim.md
       - Ground control station: gcs.md
+      - Shield and radio links: safety.md
       - Speed: speed.md
   - Results: results.md
   - Research notes: research.md
