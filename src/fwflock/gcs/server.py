@@ -31,7 +31,7 @@ from starlette.routing import Mount, Route, WebSocketRoute
 from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
 
-from fwflock.config import ConfigError
+from fwflock.config import TIME_FACTORS, ConfigError
 from fwflock.gcs.live import CONTROLLERS, LiveFlight
 from fwflock.gcs.protocol import CommandParser
 
@@ -109,7 +109,7 @@ class Station:
             "roll_step_deg": self.cfg.roll_step_deg,
             "speed_step": self.cfg.speed_step,
             "max_followers": self.cfg.max_followers,
-            "time_factors": [1, 2, 5, 10],
+            "time_factors": [int(x) for x in TIME_FACTORS],
             "limits": {
                 "max_message_bytes": self.cfg.max_message_bytes,
                 "max_messages_per_s": self.cfg.max_messages_per_s,
