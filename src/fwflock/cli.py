@@ -589,7 +589,9 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     for name in args.checkpoint:
         if name != "rule":
             load_policy(name)  # a bad one fails before any work
-    shield = _shield_config(argparse.Namespace(**{**vars(args), "shield": True}))
+    from fwflock.config import ShieldConfig
+
+    shield = ShieldConfig(margin=args.shield_margin, horizon=args.shield_horizon)
     md = robustness(
         args.out, args.checkpoint, args.followers, args.delays, args.losses, leaders, args.episodes, args.steps,
         args.seed, shield, args.workers, args.ray, progress=not args.no_progress,

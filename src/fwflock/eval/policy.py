@@ -178,6 +178,24 @@ def follower_actor(checkpoint: str | Path, onnx_path: str | Path | None = None):
     return OnnxActor(export_onnx(pol.actor, onnx_path)), pol.sim, pol.reward, f"{pol.name} (ONNX)"
 
 
+def decide_each(actor, obs, high: torch.Tensor) -> torch.Tensor:
+    """``[1, N, 2]`` actions of flock 0's followers, each from its own view alone (decentralized).
+
+    ``actor`` is one from :func:`follower_actor`; each active follower's action is clipped into the
+    box ``[-high, high]``; inactive slots get 0. A non-finite action stops with the follower named.
+    """
+    from fwflock.mdp.observation import unpad
+
+    acts = torch.zeros(1, obs.ego_mask.shape[1], 2)
+    for i, (s_e, s_o) in unpad(obs).items():  # one follower at a time, from what it observes
+        with torch.no_grad():
+            a = actor(s_e[None], s_o[None], torch.ones(1, s_o.shape[0], dtype=torch.bool))[0]
+        if not bool(torch.isfinite(a).all()):
+            raise RuntimeError(f"the controller gave follower {i} a non-finite action {a.tolist()}")
+        acts[0, i] = torch.maximum(torch.minimum(a, high), -high)
+    return acts
+
+
 def _machine() -> str:
     import platform
 

@@ -20,10 +20,10 @@ import numpy as np
 import torch
 
 from fwflock.config import ConfigError, GcsConfig, HighFiConfig, ScenarioConfig, ShieldConfig, SimConfig
-from fwflock.eval.policy import follower_actor
+from fwflock.eval.policy import decide_each, follower_actor
 from fwflock.eval.rollout import Flight
 from fwflock.eval.squad import flight_summary
-from fwflock.mdp.observation import observe, unpad
+from fwflock.mdp.observation import observe
 from fwflock.mdp.reward import compute_reward
 from fwflock.safety.shield import Shield
 from fwflock.sim.flock import spawn_followers
@@ -158,7 +158,6 @@ class LiveFlight:
         self._states, self._active = [now[:, :5].numpy()], [self.active.numpy().copy()]
         self._reward: list[np.ndarray] = []
         self._collided: list[np.ndarray] = []
-        self.last_reward = np.full(n, np.nan)
         self.shielded: list[int] = []  # the followers the shield overrode in the last step
         self.shield_steps = 0
         self.follower_steps = 0
@@ -230,13 +229,7 @@ class LiveFlight:
         obs = observe(now[None, 0], shown[None], now[None, 1:], self.active[None])
         setpoints = now[:, [3, 4]].clone()
         setpoints[0] = self.command
-        acts = torch.zeros(1, self.cfg.max_followers, 2)
-        for i, (s_e, s_o) in unpad(obs).items():  # decentralized: one follower at a time
-            with torch.no_grad():
-                a = self.actor(s_e[None], s_o[None], torch.ones(1, s_o.shape[0], dtype=torch.bool))[0]
-            if not bool(torch.isfinite(a).all()):
-                raise RuntimeError(f"the controller gave follower {i} a non-finite action {a.tolist()}")
-            acts[0, i] = torch.maximum(torch.minimum(a, self.high), -self.high)
+        acts = decide_each(self.actor, obs, self.high)  # decentralized: one follower at a time
         self.shielded = []
         if self.shield is not None:  # each row uses only that follower's own observation
             acts, over = self.shield(obs, acts)
@@ -260,7 +253,6 @@ class LiveFlight:
         self._active.append(self.active.numpy().copy())
         self._reward.append(np.where(self._active[-2], reward, 0.0))
         self._collided.append(collided & self._active[-2])
-        self.last_reward = np.where(self._active[-2], reward, np.nan)
         extra = len(self._reward) - self.cfg.record_steps
         if extra > 0:  # keep the newest record_steps steps
             del self._states[:extra], self._active[:extra], self._reward[:extra], self._collided[:extra]

@@ -60,7 +60,6 @@ class Client:
     ws: WebSocket
     id: int
     bucket: TokenBucket
-    errors: int = 0
     outbox: asyncio.Queue = field(default_factory=lambda: asyncio.Queue(maxsize=4))
 
 
@@ -86,7 +85,6 @@ class Station:
         self.time_factor = self.cfg.time_factor
         self.next_id = 0
         self.late_steps = 0
-        self.steps_flown = 0
         self.task: asyncio.Task | None = None
 
     # --- pages -------------------------------------------------------------------------------
@@ -153,7 +151,6 @@ class Station:
             self.holder = self.clients[0] if self.clients else None
 
     async def _error(self, client: Client, message: str) -> None:
-        client.errors += 1
         with contextlib.suppress(Exception):
             await client.ws.send_json({"type": "error", "message": message})
 
@@ -278,7 +275,6 @@ class Station:
         async def fly() -> tuple[np.ndarray, np.ndarray]:
             before = f.positions().copy(), f.active.numpy().copy()
             await asyncio.to_thread(f.step)
-            self.steps_flown += 1
             return before
 
         (prev, prev_active), started, alpha = await fly(), loop.time(), 0.0

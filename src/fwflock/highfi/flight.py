@@ -19,10 +19,11 @@ import numpy as np
 import torch
 
 from fwflock.config import HighFiConfig, LinkConfig, RewardConfig, ScenarioConfig, ShieldConfig, SimConfig
+from fwflock.eval.policy import decide_each
 from fwflock.eval.rollout import Flight
 from fwflock.highfi.uav import X8, LocalFrame
 from fwflock.mdp.env import FlockEnv
-from fwflock.mdp.observation import observe, unpad
+from fwflock.mdp.observation import observe
 from fwflock.mdp.reward import compute_reward
 from fwflock.safety.links import Links
 from fwflock.safety.shield import Shield
@@ -134,11 +135,7 @@ def fly_highfi(
             if k == 0:
                 radio.reset(squad)
             obs = radio.observe(squad)
-        acts = torch.zeros(1, n, 2)
-        for i, (s_e, s_o) in unpad(obs).items():  # each follower decides alone, from its own view
-            with torch.no_grad():
-                a = actor(s_e[None], s_o[None], torch.ones(1, s_o.shape[0], dtype=torch.bool))[0]
-            acts[0, i] = torch.maximum(torch.minimum(a, high), -high)
+        acts = decide_each(actor, obs, high)  # each follower decides alone, from its own view
         if guard is not None:  # each row uses only that follower's own observation
             acts, over = guard(obs, acts, None if radio is None else radio.others_age())
             shielded.append(over[0].numpy())

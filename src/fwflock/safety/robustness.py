@@ -47,7 +47,7 @@ def _run(specs: list[dict[str, Any]], workers: int, ray_address: str | None, pro
     from tqdm import tqdm
 
     bar = tqdm(total=len(specs), desc="robustness", unit="cell", disable=not progress)
-    out: list[dict] = []
+    out: list[dict | None] = [None] * len(specs)  # in the order of the specs
     if ray_address is not None:
         try:
             import ray
@@ -56,27 +56,27 @@ def _run(specs: list[dict[str, Any]], workers: int, ray_address: str | None, pro
         ray.init(address=None if ray_address == "local" else ray_address, ignore_reinit_error=True,
                  include_dashboard=False)  # fmt: skip
         remote = ray.remote(num_cpus=1)(_cell)
-        pending = [remote.remote(s) for s in specs]
+        index = {remote.remote(s): k for k, s in enumerate(specs)}
+        pending = list(index)
         while pending:
             done, pending = ray.wait(pending)
-            out += ray.get(done)
+            for ref in done:
+                out[index[ref]] = ray.get(ref)
             bar.update(len(done))
     elif workers == 1:
-        for s in specs:
-            out.append(_cell(s))
+        for k, s in enumerate(specs):
+            out[k] = _cell(s)
             bar.update()
     else:
         import multiprocessing as mp
 
         with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-            for f in as_completed([pool.submit(_cell, s) for s in specs]):
-                out.append(f.result())
+            index = {pool.submit(_cell, s): k for k, s in enumerate(specs)}
+            for f in as_completed(index):
+                out[index[f]] = f.result()
                 bar.update()
     bar.close()
-    order = {id(s): i for i, s in enumerate(specs)}
-    key = ("policy", "leader", "followers", "delay", "loss", "shielded")
-    index = {tuple(s[k] if k != "shielded" else bool(s["shield"]) for k in key): order[id(s)] for s in specs}
-    return sorted(out, key=lambda r: index[tuple(r[k] for k in key)])
+    return out
 
 
 def _table(rows: list[dict], metric: str, digits: int) -> str:
