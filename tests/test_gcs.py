@@ -229,6 +229,8 @@ def test_gcs_cli_rejects_bad_input(capsys):
         (["--port", "0"], "--port must be in 1..65535"),
         (["--host", "no.such.host.invalid"], "--host"),
         (["--checkpoint", "nope.safetensors"], "nope"),
+        (["--delay", "-1"], "LinkConfig.delay"),
+        (["--loss", "1.5"], "LinkConfig.loss"),
     ]:
         assert main(["gcs", *args]) == 2, args
         err = capsys.readouterr().err.strip()
@@ -279,3 +281,35 @@ def test_the_station_can_fly_behind_the_shield():
     f = LiveFlight("rule", GcsConfig(followers=4), seed=0, shield=ShieldConfig(margin=100.0, horizon=1.0))  # always on
     f.step()
     assert f.shielded == f.ids() and f.summary()["shield_rate"] == 1.0
+
+
+def test_the_station_flies_through_imperfect_links(monkeypatch):
+    """Each follower observes what the links delivered: here the others' and the leader's states of
+    the step before (delay 1, no dead reckoning), its own exactly; a joiner introduces itself."""
+    import fwflock.gcs.live as live
+    from fwflock.config import LinkConfig
+    from fwflock.mdp.observation import observe_received
+
+    seen = []
+    real = live.decide_each
+    monkeypatch.setattr(live, "decide_each", lambda actor, obs, high: (seen.append(obs), real(actor, obs, high))[1])
+    f = LiveFlight("rule", GcsConfig(followers=3), seed=0, links=LinkConfig(delay=1, dead_reckoning=False))
+    shown = f.command.clone()
+    truth = [f.squad.states()]
+    for _ in range(3):
+        f.step()
+        truth.append(f.squad.states())
+    prev, now, act = truth[-2], truth[-1], f.active[None]
+    n = act.shape[1]
+    f.step()
+    want = observe_received(
+        now[None, 1:], prev[None, 0].expand(1, n, -1)[None][0], shown[None, None].expand(1, n, 2),
+        prev[None, None, 1:].expand(1, n, n, -1), act,
+    )  # fmt: skip
+    got = seen[-1]
+    assert torch.allclose(got.s_e, want.s_e, atol=1e-5) and torch.allclose(got.s_o, want.s_o, atol=1e-5)
+    assert not torch.allclose(got.s_o, live.observe(now[None, 0], shown[None], now[None, 1:], act).s_o, atol=1e-3)
+    slot = f.join()
+    f.step()
+    assert int(f.radio.age[0, slot, 1:][f.active].max()) == 0  # the joiner heard everyone at once
+    assert f.summary()["links"]["delay"] == 1

@@ -65,6 +65,30 @@ def test_the_shield_turns_away_head_on_and_stays_silent_far_apart():
     assert not bool(over[0, 0]) and torch.equal(out, a) and sh.interventions == 1 and sh.decisions == 2
 
 
+def test_stale_states_widen_the_prediction_and_the_right_rule_turns_both_right():
+    head_on = _pair((60.0, 8.0, math.pi, 0.0, 15.0))
+    a = torch.zeros(1, 1, 1, 2)
+    fresh, old = torch.zeros(1, 1, 1), torch.ones(1, 1, 1)
+    hold, wide = Shield(SIM), Shield(SIM, ShieldConfig(stale_levels=3))
+    # With fresh states the hypotheses are all "it holds": the same prediction.
+    assert float(wide.closest_approach(head_on, a, fresh)) == pytest.approx(float(hold.closest_approach(head_on, a, fresh)))
+    # A step-old state: the other may have turned either way since, so the closest hypothesis is nearer;
+    # every step of age also takes stale_margin off.
+    base = float(hold.closest_approach(head_on, a, fresh))
+    assert float(hold.closest_approach(head_on, a, old)) == pytest.approx(base - 2.0, abs=1e-4)
+    assert float(wide.closest_approach(head_on, a, old)) < base - 2.0 - 1.0
+    # Head-on from 120 m, the policy drifting left: `nearest` turns left (the least change), `right`
+    # turns right (+a_r: psi falls under eq. 1), which the other, deciding alone, does too.
+    ahead, drift = _pair((120.0, 0.0, math.pi, 0.0, 15.0)), torch.tensor([[[-0.05, 0.0]]])
+    assert float(Shield(SIM)(ahead, drift)[0][0, 0, 0]) == pytest.approx(-SIM.max_roll_action)
+    out, over = Shield(SIM, ShieldConfig(manoeuvre="right"))(ahead, drift)
+    assert bool(over[0, 0]) and float(out[0, 0, 0]) == pytest.approx(SIM.max_roll_action)
+    with pytest.raises(ConfigError, match="ShieldConfig.manoeuvre"):
+        ShieldConfig(manoeuvre="left")
+    with pytest.raises(ConfigError, match="ShieldConfig.stale_levels"):
+        ShieldConfig(stale_levels=0)
+
+
 def test_shielded_actions_stay_in_the_box_for_random_squads():
     env = FlockEnv(16, SIM, ScenarioConfig(min_followers=8, max_followers=8, init_radius_min=5, init_radius_max=40),
                    seed=3)  # fmt: skip

@@ -388,3 +388,56 @@ def test_compiled_run_follows_the_eager_run_of_the_same_seed(tmp_path):
     assert moved > 1e-2  # the runs did learn, so agreement is not two untouched initialisations
     for a, b in zip(trained[False], trained[True]):
         assert torch.allclose(a, b, rtol=1e-4, atol=1e-4), float((a - b).abs().max())
+
+
+def test_training_through_imperfect_links_learns_from_what_was_received_and_resumes(tmp_path):
+    """With --delay/--loss, s and s' in the replay are the followers' received views, not the truth;
+    the links' generator is in the checkpoint, so a stopped run resumes to the same weights."""
+    from safetensors.torch import load_file
+
+    from fwflock.config import LinkConfig
+    from fwflock.train.group import Group
+
+    links = LinkConfig(delay=1, loss=0.2, dead_reckoning=False)
+    st = Settings(["semp"], [0], "smoke", PRESETS["smoke"], SimConfig(), ScenarioConfig(), RewardConfig(), NetConfig())
+    st = dataclasses.replace(st, links=links)
+    g = Group("semp", [0], st)
+    stored = []
+    add = g.replay.add
+    g.replay.add = lambda valid, *fields: (stored.append((valid, fields)), add(valid, *fields))[1]
+    g.begin_episode()
+    for _ in range(3):
+        g.step(0.3, update=False, batch_size=8)
+    truth = g.env.observe()
+    assert torch.equal(g.obs.s_e[..., [3, 6]], truth.s_e[..., [3, 6]])  # its own roll and airspeed, exactly
+    assert not torch.allclose(g.obs.s_o, truth.s_o)  # the others a step late
+    acted, (s_e, s_o, *_, s2_e, s2_o, _) = stored[-1]
+    assert not torch.allclose(s2_o, g.env.observe(acted).s_o)  # s' as received too
+    assert Settings.from_json(st.to_json()).links == links
+
+    full, part = tmp_path / "full", tmp_path / "part"
+    Trainer.create(st, full, progress=False).train()
+    Trainer.create(dataclasses.replace(st, train=dataclasses.replace(st.train, episodes=4)), part, progress=False).train()
+    Trainer.resume(part, progress=False, episodes=6).train()
+    a, b = load_file(str(full / "semp__seed0" / "actor.safetensors")), load_file(str(part / "semp__seed0" / "actor.safetensors"))
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_init_starts_a_run_from_another_runs_weights(tmp_path, capsys):
+    from safetensors.torch import load_file
+
+    from fwflock.cli import main
+    from fwflock.train.group import Group
+
+    src = tmp_path / "src"
+    assert main(["train", "--preset", "smoke", "--out", str(src), "--no-progress"]) == 0
+    st = Settings(["semp"], [0], "smoke", PRESETS["smoke"], SimConfig(), ScenarioConfig(), RewardConfig(), NetConfig())
+    g = Group("semp", [0], dataclasses.replace(st, init=str(src)))
+    fresh = Group("semp", [0], st).member_weights(0)
+    for i, name in enumerate(("actor", "critic")):
+        want = load_file(str(src / "semp__seed0" / f"{name}.safetensors"))
+        assert all(torch.equal(g.member_weights(0)[i][k], want[k]) for k in want)
+    assert not all(torch.equal(v, fresh[1][k]) for k, v in want.items())  # the critic trained: it is not the seed's
+    assert main(["train", "--preset", "smoke", "--embedding", "sa", "--init", str(src), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--init" in err and "sa__seed0" in err and len(err.splitlines()) == 1

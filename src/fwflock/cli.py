@@ -117,6 +117,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
                     ("--set", args.set or None),
                     ("--compile", args.compile or None),
                     ("--out", args.out),
+                    ("--delay/--loss/--position-noise", None if _link_config(args).perfect else True),
+                    ("--init", args.init),
                 )
                 if val is not None
             ]
@@ -157,6 +159,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 reward=reward,
                 net=NetConfig(**n_over),
                 device=args.device,
+                links=_link_config(args),
+                init=str(args.init) if args.init else "",
             )
             trainer = Trainer.create(settings, args.out, progress=not args.no_progress)
             out = Path(args.out)
@@ -245,23 +249,42 @@ def _evaluation_args(args: argparse.Namespace) -> tuple[tuple[str, ...], Path | 
     return _leaders(args.leader), (_writable(args.json, "--json") if args.json else None)
 
 
-def _add_shield(p: argparse.ArgumentParser, links: bool = False) -> None:
-    p.add_argument("--shield", action="store_true", help="the runtime separation shield between policy and followers")
-    p.add_argument("--shield-margin", type=float, default=8.0, help="predicted approach that triggers it [m]")
-    p.add_argument("--shield-horizon", type=float, default=4.0, help="its prediction horizon [s]")
+def _add_shield(p: argparse.ArgumentParser, links: bool = False, switch: bool = True) -> None:
+    from fwflock.config import MANOEUVRES, ShieldConfig
+
+    d = ShieldConfig()
+    if switch:
+        p.add_argument("--shield", action="store_true", help="the runtime separation shield between policy and followers")
+    p.add_argument("--shield-margin", type=float, default=d.margin, help="predicted approach that triggers it [m]")
+    p.add_argument("--shield-horizon", type=float, default=d.horizon, help="its prediction horizon [s]")
+    p.add_argument(
+        "--shield-stale-margin", type=float, default=d.stale_margin, help="margin added per step of a state's age [m]"
+    )
+    p.add_argument(
+        "--shield-manoeuvre", choices=MANOEUVRES, default=d.manoeuvre, help="which safe candidate flies (ShieldConfig)"
+    )
     if links:
-        p.add_argument("--delay", type=int, default=0, help="radio link delay [steps]")
-        p.add_argument("--loss", type=float, default=0.0, help="radio packet loss probability [0, 1)")
-        p.add_argument("--position-noise", type=float, default=0.0, help="noise on received positions, s.d. [m]")
-        p.add_argument("--no-dead-reckoning", action="store_true", help="use received states as they are")
+        _add_links(p)
+
+
+def _add_links(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--delay", type=int, default=0, help="radio link delay [steps]")
+    p.add_argument("--loss", type=float, default=0.0, help="radio packet loss probability [0, 1)")
+    p.add_argument("--position-noise", type=float, default=0.0, help="noise on received positions, s.d. [m]")
+    p.add_argument("--no-dead-reckoning", action="store_true", help="use received states as they are")
 
 
 def _shield_config(args: argparse.Namespace):
     """The ShieldConfig that ``--shield`` asks for, or None (validated either way)."""
     from fwflock.config import ShieldConfig
 
-    cfg = ShieldConfig(margin=args.shield_margin, horizon=args.shield_horizon)
-    return cfg if args.shield else None
+    cfg = ShieldConfig(
+        margin=args.shield_margin,
+        horizon=args.shield_horizon,
+        stale_margin=args.shield_stale_margin,
+        manoeuvre=args.shield_manoeuvre,
+    )
+    return cfg if getattr(args, "shield", True) else None
 
 
 def _link_config(args: argparse.Namespace):
@@ -589,9 +612,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     for name in args.checkpoint:
         if name != "rule":
             load_policy(name)  # a bad one fails before any work
-    from fwflock.config import ShieldConfig
-
-    shield = ShieldConfig(margin=args.shield_margin, horizon=args.shield_horizon)
+    shield = _shield_config(args)
     md = robustness(
         args.out, args.checkpoint, args.followers, args.delays, args.losses, leaders, args.episodes, args.steps,
         args.seed, shield, args.workers, args.ray, progress=not args.no_progress,
@@ -632,7 +653,9 @@ def _cmd_gcs(args: argparse.Namespace) -> int:
     from fwflock.gcs.server import create_app
 
     torch.set_num_threads(1)
-    flight = LiveFlight(args.checkpoint, cfg, highfi, seed=args.seed, shield=_shield_config(args))
+    flight = LiveFlight(
+        args.checkpoint, cfg, highfi, seed=args.seed, shield=_shield_config(args), links=_link_config(args)
+    )
     url = f"http://{args.host}:{args.port}/"
     if not loopback:
         print(f"fwflock: warning: serving on {args.host}: anyone who can reach this network can fly the leader")
@@ -680,6 +703,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
     train.add_argument("--compile", action="store_true", help="fused, compiled engine (3x faster)")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.add_argument(
+        "--init", metavar="RUN_DIR", help="start from the final weights of the same (embedding, seed) in RUN_DIR"
+    )
+    _add_links(train)  # training through imperfect radio links (an ablation; perfect by default)
     _add_set(train, "TrainConfig/NetConfig/SimConfig/ScenarioConfig/RewardConfig")
     train.set_defaults(func=_cmd_train)
     ev = sub.add_parser("evaluate", help="the paper's test protocol: reward and collision rate per squad size")
@@ -790,8 +817,7 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--episodes", type=int, default=50, help="flocks per cell")
     rb.add_argument("--steps", type=int, default=180, help="steps per episode")
     rb.add_argument("--seed", type=int, default=60000, help="seed of the flocks and the packets (shared by every cell)")
-    rb.add_argument("--shield-margin", type=float, default=8.0, help="the shield's margin [m]")
-    rb.add_argument("--shield-horizon", type=float, default=4.0, help="the shield's horizon [s]")
+    _add_shield(rb, switch=False)  # the grid flies every cell with and without the shield
     rb.add_argument("--workers", type=int, default=2, help="local worker processes")
     rb.add_argument("--ray", metavar="ADDRESS", help="run the cells on Ray ('local' starts one here)")
     rb.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -812,7 +838,7 @@ def build_parser() -> argparse.ArgumentParser:
     gc.add_argument("--host", default="127.0.0.1", help="address to serve on (default loopback only)")
     gc.add_argument("--port", type=int, default=8765, help="port (default 8765)")
     gc.add_argument("--open", action="store_true", help="open the page in the default browser")
-    _add_shield(gc)
+    _add_shield(gc, links=True)
     gc.set_defaults(func=_cmd_gcs)
     nets = sub.add_parser("nets", help="list the set embeddings with the actor's and critic's parameter counts")
     nets.add_argument("--embedding", nargs="+", help="embeddings to list (default: all registered)")

@@ -395,6 +395,10 @@ class HighFiConfig:
         )
 
 
+MANOEUVRES = ("nearest", "right")
+"""The shield's choices among safe candidates (:attr:`ShieldConfig.manoeuvre`)."""
+
+
 @dataclass(frozen=True)
 class ShieldConfig:
     """The runtime separation shield (``--shield``; :mod:`fwflock.safety`). All ours.
@@ -418,6 +422,16 @@ class ShieldConfig:
     """Candidate airspeed actions: this many, evenly over [-a_v, a_v]."""
     stale_margin: float = 2.0
     """Margin added per step of age of another follower's last received state [m]."""
+    manoeuvre: str = "nearest"
+    """Which safe candidate flies when the shield takes over: ``nearest`` the policy's action, or
+    ``right``: a right turn (roll action +a_r, the airspeed action nearest the policy's) whenever one
+    keeps the margin, else the nearest safe one. Both followers of a head-on or crossing pair then
+    turn right, as in the rules of the air, without having to see each other's choice."""
+    stale_levels: int = 1
+    """Hypotheses per axis for another follower whose state is ``age`` steps old: it may have
+    changed its roll and airspeed setpoints by up to ``age`` actions since, so the prediction flies
+    it with each of this many roll changes evenly over [-age a_r, age a_r] times as many airspeed
+    changes over [-age a_v, age a_v], and keeps the closest (1: it holds, as with fresh states)."""
 
     def __post_init__(self) -> None:
         c = "ShieldConfig"
@@ -429,7 +443,8 @@ class ShieldConfig:
             _finite(self.resolution) and 0 < self.resolution <= self.horizon,
             c, "resolution", f"in (0, horizon = {self.horizon}] s", self.resolution,
         )  # fmt: skip
-        for name in ("roll_levels", "speed_levels"):
+        _check(self.manoeuvre in MANOEUVRES, c, "manoeuvre", f"one of {', '.join(MANOEUVRES)}", self.manoeuvre)
+        for name in ("roll_levels", "speed_levels", "stale_levels"):
             v = getattr(self, name)
             _check(isinstance(v, int) and 1 <= v <= 9, c, name, "an integer in 1..9", v)
         _check(

@@ -6,7 +6,9 @@ follower builds its own observation (eqs. 2-3) from the states it receives, runs
 alone, and turns the action into setpoints (eqs. 4-5), as in ``fwflock highfi``. The backend flies
 them: eq. (1) with its disturbances, or X8s with their autopilots in JSBSim. Followers join (spawned
 as the kinematic environment spawns them, :func:`~fwflock.sim.flock.spawn_followers`) and leave at
-any time; each keeps its slot, which is its id on the page and in ``trajectory.csv``.
+any time; each keeps its slot, which is its id on the page and in ``trajectory.csv``. With a
+:class:`~fwflock.config.LinkConfig`, each follower observes through the radio links of
+:mod:`fwflock.safety.links` (delay, loss, position noise) instead of the truth.
 """
 
 from __future__ import annotations
@@ -14,17 +16,19 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 import torch
 
-from fwflock.config import ConfigError, GcsConfig, HighFiConfig, ScenarioConfig, ShieldConfig, SimConfig
+from fwflock.config import ConfigError, GcsConfig, HighFiConfig, LinkConfig, ScenarioConfig, ShieldConfig, SimConfig
 from fwflock.eval.policy import decide_each, follower_actor
 from fwflock.eval.rollout import Flight
 from fwflock.eval.squad import flight_summary
 from fwflock.mdp.observation import observe
 from fwflock.mdp.reward import compute_reward
+from fwflock.safety.links import Links
 from fwflock.safety.shield import Shield
 from fwflock.sim.flock import spawn_followers
 from fwflock.sim.kinematics import STATE_DIM, FixedWingKinematics, action_bounds, action_to_setpoint
@@ -112,6 +116,8 @@ class LiveFlight:
         highfi: wind, turbulence, altitude and rate of the JSBSim backend.
         seed: seeds the disturbances and the spawn positions; a reset starts from the same seed.
         shield: the separation shield between the controller and the followers (None: off).
+        links: the radio links the followers observe through (None or perfect: the truth); seeded
+            with ``seed``.
     """
 
     def __init__(
@@ -121,9 +127,11 @@ class LiveFlight:
         highfi: HighFiConfig | None = None,
         seed: int = 0,
         shield: ShieldConfig | None = None,
+        links: LinkConfig | None = None,
     ) -> None:
         self.cfg, self.highfi, self.seed = cfg or GcsConfig(), highfi or HighFiConfig(), seed
         self.shield_cfg = shield
+        self.link_cfg = links if links is not None and not links.perfect else None
         self.set_controller(checkpoint)
         self.world = self.policy_sim  # the dynamics the squad flies: the first controller's SimConfig
         self.scenario = dataclasses.replace(ScenarioConfig(), max_followers=self.cfg.max_followers)
@@ -161,6 +169,7 @@ class LiveFlight:
         self.shielded: list[int] = []  # the followers the shield overrode in the last step
         self.shield_steps = 0
         self.follower_steps = 0
+        self.radio = Links(self.link_cfg, seed=self.seed) if self.link_cfg is not None else None
         for _ in range(self.cfg.followers):
             self.join()
 
@@ -226,13 +235,23 @@ class LiveFlight:
         # s_6^e, s_9^e (eq. 2): the setpoint the operator just gave, or the one flown in the last step,
         # as the controller was trained (SimConfig.leader_setpoint_obs).
         shown = self.command if self.policy_sim.leader_setpoint_obs == "coming" else self.flown
-        obs = observe(now[None, 0], shown[None], now[None, 1:], self.active[None])
+        age = None
+        if self.radio is None:
+            obs = observe(now[None, 0], shown[None], now[None, 1:], self.active[None])
+        else:  # what each follower received instead of the truth
+            squad = SimpleNamespace(
+                state=now[None], leader_command=shown[None], active=self.active[None], sim_cfg=self.world
+            )
+            if self.radio.recv is None:
+                self.radio.reset(squad)
+            obs = self.radio.observe(squad)
+            age = self.radio.others_age()
         setpoints = now[:, [3, 4]].clone()
         setpoints[0] = self.command
         acts = decide_each(self.actor, obs, self.high)  # decentralized: one follower at a time
         self.shielded = []
         if self.shield is not None:  # each row uses only that follower's own observation
-            acts, over = self.shield(obs, acts)
+            acts, over = self.shield(obs, acts, age)
             self.shielded = over[0].nonzero().flatten().tolist()
             self.shield_steps += len(self.shielded)
         self.follower_steps += self.n_followers
@@ -282,6 +301,7 @@ class LiveFlight:
             "highfi": dataclasses.asdict(self.highfi) if self.cfg.backend == "jsbsim" else None,
             "shield": dataclasses.asdict(self.shield_cfg) if self.shield_cfg is not None else None,
             "shield_rate": self.shield_steps / max(1, self.follower_steps),
+            "links": dataclasses.asdict(self.link_cfg) if self.link_cfg is not None else None,
             **flight_summary(self.flight(), self.reward_cfg),
         }
 

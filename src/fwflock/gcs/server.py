@@ -31,11 +31,19 @@ from starlette.routing import Mount, Route, WebSocketRoute
 from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
 
-from fwflock.config import TIME_FACTORS, ConfigError
+from fwflock.config import TIME_FACTORS, ConfigError, LinkConfig
 from fwflock.gcs.live import CONTROLLERS, LiveFlight
 from fwflock.gcs.protocol import CommandParser
 
 STATIC = resources.files("fwflock.gcs") / "static"
+
+
+def _links_text(links: LinkConfig | None) -> str | None:
+    """The page's one-line description of imperfect radio links, or None when they are perfect."""
+    if links is None:
+        return None
+    noise = f", noise {links.position_noise:g} m" if links.position_noise > 0 else ""
+    return f"links: delay {links.delay} step(s), loss {100 * links.loss:g} %{noise}"
 
 
 class TokenBucket:
@@ -244,6 +252,7 @@ class Station:
             "collision": bool(gap < f.reward_cfg.collision_distance),
             "shield": f.shield is not None,
             "shielded": f.shielded,
+            "links": _links_text(f.link_cfg),
             "clients": len(self.clients),
             "budget": {
                 "step_ms_mean": round(float(steps_ms.mean()), 2),

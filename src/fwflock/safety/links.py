@@ -65,6 +65,11 @@ class Links:
 
     def observe(self, flock: Flock) -> Observation:
         """Send this step's broadcasts, deliver what arrives, and build eqs. (2)-(3) from it."""
+        self.deliver(flock)
+        return self.view(flock.active)
+
+    def deliver(self, flock: Flock) -> None:
+        """Send this step's broadcasts and deliver what arrives (once per decision step)."""
         if self.recv is None:
             self.reset(flock)
         cfg = self.cfg
@@ -95,8 +100,15 @@ class Links:
             self.recv_sp = sent_sp[:, None].expand(b, n, 2).clone()
             self.age = age_pkt
         self.member = active.clone()
-        view = self._reckon() if cfg.dead_reckoning else self.recv
-        return observe_received(truth[:, 1:], view[:, :, 0], self.recv_sp, view[:, :, 1:], active)
+        self._own = truth[:, 1:]
+        self._view = self._reckon() if cfg.dead_reckoning else self.recv
+
+    def view(self, mask: Tensor) -> Observation:
+        """Eqs. (2)-(3) of the followers in ``mask [B, N]`` from what was delivered last (each
+        follower's own state exactly): ``flock.active`` for the next decision, or, in training, the
+        followers that acted for s'."""
+        v = self._view
+        return observe_received(self._own, v[:, :, 0], self.recv_sp, v[:, :, 1:], mask)
 
     def _reckon(self) -> Tensor:
         """Every received state carried forward by its age (eq. 1, held roll and airspeed)."""

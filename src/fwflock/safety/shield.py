@@ -63,11 +63,15 @@ class Shield:
             out.append(state[..., :2])
         return torch.stack(out)
 
-    def closest_approach(self, obs: Observation, actions: Tensor, extra: Tensor | None = None) -> Tensor:
+    def closest_approach(self, obs: Observation, actions: Tensor, age: Tensor | None = None) -> Tensor:
         """``[B, N, K]`` predicted closest approach [m] of each follower to any other follower for
         each of ``K`` candidate actions ``actions [B, N, K, 2]``; +inf with no other follower.
-        ``extra [B, N, J]`` is subtracted from each other follower's distance (margin for staleness)."""
-        sim, s_e, s_o = self.sim, obs.s_e, obs.s_o
+
+        ``age [B, N, J]``: steps since each other follower's state was measured. Each step of age
+        takes ``stale_margin`` off that follower's distance, and widens its hypotheses: it flies
+        each of ``stale_levels`` x ``stale_levels`` setpoint changes of up to ``age`` actions, and
+        the closest counts."""
+        sim, cfg, s_e, s_o = self.sim, self.cfg, obs.s_e, obs.s_o
         dt = s_e.dtype
         zero = torch.zeros_like(s_e[..., 0])
         phi, v = s_e[..., 3], s_e[..., 6]  # the ego's own roll and airspeed (s_4^e, s_7^e)
@@ -79,24 +83,33 @@ class Shield:
         ego_path = self._roll_out(own.contiguous(), torch.stack((phi_d, v_d), -1))  # [S, B, N, K, 2]
         ox, oy, opsi, ophi, ov = s_o.unbind(-1)  # [B, N, J]: as received, in the ego's frame
         ov_safe = torch.where(obs.s_o_mask, ov, torch.full_like(ov, sim.v_min))  # padded rows: finite
-        others = stack_features((ox, oy, opsi, ophi, ov_safe, torch.zeros_like(ox)))
-        other_path = self._roll_out(others.contiguous(), torch.stack((ophi, ov_safe), -1))  # [S, B, N, J, 2]
-        d = torch.linalg.vector_norm(ego_path[:, :, :, :, None] - other_path[:, :, :, None], dim=-1)  # [S,B,N,K,J]
-        if extra is not None:
-            d = d - extra[None, :, :, None, :]
-        d = d.masked_fill(~obs.s_o_mask[None, :, :, None, :], math.inf)
-        return d.amin(dim=(0, 4)).to(dt)
+        others = stack_features((ox, oy, opsi, ophi, ov_safe, torch.zeros_like(ox)))[None]  # [1, B, N, J, 6]
+        o_phi, o_v = ophi[None], ov_safe[None]
+        if age is not None and cfg.stale_levels > 1 and bool((age > 0).any()):
+            a_r, a_v = action_bounds(sim)
+            unit = torch.linspace(-1.0, 1.0, cfg.stale_levels, dtype=dt)
+            hyp = torch.cartesian_prod(unit, unit)  # [H, 2]: roll and airspeed changes per step of age
+            steps = age.to(dt)[None]
+            o_phi = (o_phi + hyp[:, 0, None, None, None] * a_r * steps).clamp(-sim.roll_bound, sim.roll_bound)
+            o_v = (o_v + hyp[:, 1, None, None, None] * a_v * steps).clamp(sim.v_min, sim.v_max)
+            others = others.expand(hyp.shape[0], -1, -1, -1, -1)
+        other_path = self._roll_out(others.contiguous(), torch.stack((o_phi, o_v), -1))  # [S, H, B, N, J, 2]
+        other_path = other_path.permute(0, 2, 3, 1, 4, 5)  # [S, B, N, H, J, 2]
+        d = torch.linalg.vector_norm(ego_path[:, :, :, :, None, None] - other_path[:, :, :, None], dim=-1)
+        if age is not None:  # d: [S, B, N, K, H, J]
+            d = d - (cfg.stale_margin * age.to(dt))[None, :, :, None, None, :]
+        d = d.masked_fill(~obs.s_o_mask[None, :, :, None, None, :], math.inf)
+        return d.amin(dim=(0, 4, 5)).to(dt)
 
     def __call__(self, obs: Observation, actions: Tensor, age: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """The actions to fly ``[B, N, 2]`` and which followers the shield overrode ``[B, N]``.
 
         ``age [B, N, J]``: steps since each other follower's state was measured (from
-        :meth:`fwflock.safety.links.Links.others_age`); each step adds ``stale_margin``.
+        :meth:`fwflock.safety.links.Links.others_age`); see :meth:`closest_approach`.
         """
         m = self.cfg.margin
-        extra = None if age is None else self.cfg.stale_margin * age.to(actions.dtype)
         act = obs.ego_mask & obs.s_o_mask.any(-1)
-        intervene = act & (self.closest_approach(obs, actions[:, :, None], extra)[..., 0] < m)
+        intervene = act & (self.closest_approach(obs, actions[:, :, None], age)[..., 0] < m)
         self.decisions += int(obs.ego_mask.sum())
         out = actions.clone()
         if intervene.any():  # the candidates, only for the followers that need them
@@ -105,9 +118,11 @@ class Shield:
             a = actions[b, i]  # [M, 2]
             grid = self.grid.to(a.dtype)
             cands = torch.cat((a[:, None], grid.expand(a.shape[0], -1, -1)), dim=1)  # [M, 1+K, 2]
-            sub_extra = None if extra is None else extra[b, i][:, None]
-            sep = self.closest_approach(sub, cands[:, None], sub_extra)[:, 0]  # [M, 1+K]
+            sub_age = None if age is None else age[b, i][:, None]
+            sep = self.closest_approach(sub, cands[:, None], sub_age)[:, 0]  # [M, 1+K]
             change = ((cands - a[:, None]) / self.scale.to(a.dtype)).abs().sum(-1)
+            if self.cfg.manoeuvre == "right":  # a safe right turn first (roll action +a_r: psi falls, eq. 1)
+                change = change + 100.0 * (cands[..., 0] < self.scale[0].to(a.dtype) - 1e-6)
             score = torch.where(sep >= m, 1e6 - change, sep)  # safe and nearest the policy, else widest
             out[b, i] = cands[torch.arange(a.shape[0]), score.argmax(-1)]
             self.interventions += int(b.numel())

@@ -5,14 +5,17 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import torch
 
 from fwflock.compiling import compile_static
+from fwflock.config import ConfigError
 from fwflock.mdp.env import FlockEnv
 from fwflock.mdp.reward import Reward
 from fwflock.nets import Actor, Critic
+from fwflock.safety.links import Links
 from fwflock.train.cacer import Learner
 from fwflock.train.fused import FusedLearner
 from fwflock.train.replay import ReplayBuffer
@@ -22,7 +25,7 @@ from fwflock.train.settings import Settings, TrainingError, env_seed, run_name
 class Group:
     """The runs of one embedding: stacked networks, a batched env (one flock per run), replay."""
 
-    def __init__(self, embedding: str, seeds: list[int], st: Settings) -> None:
+    def __init__(self, embedding: str, seeds: list[int], st: Settings, warm: bool = True) -> None:
         self.embedding, self.seeds, self.size = embedding, seeds, len(seeds)
         dev = torch.device(st.device)
         cfg = st.train
@@ -37,6 +40,8 @@ class Group:
                 torch.manual_seed(s)
                 actors.append(Actor(net_cfg, st.sim, st.reward).to(dev))
                 critics.append(Critic(net_cfg, st.sim, st.reward).to(dev))
+            if st.init and warm:
+                _warm_start(actors[-1], critics[-1], Path(st.init) / run_name(embedding, s))
         self.templates = (actors[0], critics[0])
         self.learner = (FusedLearner if cfg.compile else Learner)(
             actors, critics, cfg.lr_actor, cfg.lr_critic, cfg.gamma, reward_scale=cfg.reward_scale
@@ -49,7 +54,10 @@ class Group:
         self._sigma_unit = 1.0 / self.high if cfg.sigma_units == "absolute" else torch.ones_like(self.high)
         self.learning_starts = cfg.learning_starts
         self.near = (cfg.near_penalty, cfg.near_distance)
-        self._fused_step = self._build_fused_step() if cfg.compile else None
+        # Imperfect links: every follower learns from what it received (s and s'), rewards from the
+        # truth; the links draw from their own generator. They take the eager act-and-store path.
+        self.radio = None if st.links.perfect else Links(st.links, seed=env_seed(seeds) + 5_555_555)
+        self._fused_step = self._build_fused_step() if cfg.compile and self.radio is None else None
         self.obs = None
         self.device = dev
         self._sigma, self._sigma_t = math.nan, torch.tensor(math.nan)
@@ -75,6 +83,9 @@ class Group:
 
     def begin_episode(self) -> None:
         self.obs = self.env.reset()  # n drawn from [min_followers, max_followers] per flock
+        if self.radio is not None:
+            self.radio.reset(self.env.flock)
+            self.obs = self.radio.observe(self.env.flock)
         self.reset_episode_stats()
 
     def step(self, sigma: float, update: bool, batch_size: int, where: Callable[[], str] = lambda: "") -> bool:
@@ -92,13 +103,15 @@ class Group:
         else:
             a = self.learner.explore(obs.s_e, obs.s_o, obs.s_o_mask, noise, self._sigma_t, self.high)  # [P, N, 2]
             res = self.env.step(a)
-            nxt = res.next_obs
+            nxt, self.obs = res.next_obs, res.obs
+            if self.radio is not None:  # s' of those who acted and s of the next step, as received
+                self.radio.deliver(self.env.flock)
+                nxt, self.obs = self.radio.view(res.acted), self.radio.view(self.env.flock.active)
             r = learner_reward(res.reward, *self.near)
             self.replay.add(
                 res.acted, obs.s_e, obs.s_o, obs.s_o_mask, a, r, nxt.s_e, nxt.s_o, nxt.s_o_mask
             )  # Algorithm 1, line 14: every follower's tuple goes into the shared memory
             _add_episode_stats(self.ep_reward, self.ep_steps, self.ep_coll, res.acted, res.reward)
-            self.obs = res.obs
             filled = int(self.replay.size.min())
         if not update or filled < self.learning_starts:
             return False
@@ -191,6 +204,7 @@ class Group:
             "env_generator": self.env.flock.generator.get_state(),
             "run_generators": {str(i): g.get_state() for i, g in enumerate(self.gens)},
             "window": {"reward": self.win_reward, "steps": self.win_steps, "coll": self.win_coll},
+            **({"links_generator": self.radio.generator.get_state()} if self.radio is not None else {}),
         }
 
     def load_state_dict(self, st: dict[str, Any]) -> None:
@@ -201,6 +215,8 @@ class Group:
             g.set_state(st["run_generators"][i])
         for k, attr in (("reward", "win_reward"), ("steps", "win_steps"), ("coll", "win_coll")):
             getattr(self, attr).copy_(st["window"][k])
+        if self.radio is not None:
+            self.radio.generator.set_state(st["links_generator"])
 
     def member_weights(self, i: int) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
         actor = self.learner.actor.member(i, self.templates[0])
@@ -225,3 +241,17 @@ def _add_episode_stats(ep_reward, ep_steps, ep_coll, acted: torch.Tensor, reward
 
 def _plain(sd: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return {k: v.detach().cpu().contiguous().clone() for k, v in sd.items()}
+
+
+def _warm_start(actor: Actor, critic: Critic, run: Path) -> None:
+    """Load a run's final actor and critic weights (``Settings.init``) into fresh networks."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    for net, name in ((actor, "actor"), (critic, "critic")):
+        path = run / f"{name}.safetensors"
+        try:
+            net.load_state_dict(load_file(str(path)))
+        except (OSError, SafetensorError, RuntimeError) as e:
+            first = str(e).splitlines()[0] if str(e) else type(e).__name__
+            raise ConfigError(f"--init: {path} cannot start this run ({first})") from None

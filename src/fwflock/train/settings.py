@@ -9,6 +9,7 @@ from typing import Any
 import torch
 
 from fwflock.config import (
+    LinkConfig,
     NetConfig,
     RewardConfig,
     ScenarioConfig,
@@ -120,6 +121,12 @@ class Settings:
     reward: RewardConfig
     net: NetConfig
     device: str = "cpu"
+    links: LinkConfig = dataclasses.field(default_factory=LinkConfig)
+    """The radio links the followers observe through while training (perfect: the paper's)."""
+    init: str = ""
+    """A run folder whose weights start this run's networks (fine-tuning): run (embedding, seed)
+    loads ``<init>/<embedding>__seed<seed>/actor.safetensors`` and ``critic.safetensors``; empty:
+    each network from its seed. Optimizer state and replay memory start empty."""
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -133,6 +140,8 @@ class Settings:
             "scenario": dataclasses.asdict(self.scenario),
             "reward": dataclasses.asdict(self.reward),
             "net": dataclasses.asdict(self.net),
+            "links": dataclasses.asdict(self.links),
+            "init": self.init,
             "torch": torch.__version__,
         }
 
@@ -148,4 +157,6 @@ class Settings:
             reward=RewardConfig(**d["reward"]),
             net=net_config_from_json(d["net"]),
             device=d.get("device", "cpu"),
+            links=LinkConfig(**d.get("links", {})),  # runs saved before links existed had perfect ones
+            init=d.get("init", ""),
         )

@@ -41,7 +41,7 @@ CHECKPOINT = "checkpoint.safetensors"
 class Trainer:
     """Builds the runs from :class:`Settings` and trains them, resuming from ``out`` if asked."""
 
-    def __init__(self, settings: Settings, out: str | Path, progress: bool = True) -> None:
+    def __init__(self, settings: Settings, out: str | Path, progress: bool = True, warm: bool = True) -> None:
         self.st = settings
         self.out = Path(out)
         self.progress = progress
@@ -51,7 +51,7 @@ class Trainer:
             raise ConfigError(f"--seeds must be distinct integers (got {settings.seeds})")
         torch.set_num_threads(settings.train.threads)
         torch.set_flush_denormal(settings.train.flush_denormal)
-        self.groups = [Group(e, list(settings.seeds), settings) for e in settings.embeddings]
+        self.groups = [Group(e, list(settings.seeds), settings, warm) for e in settings.embeddings]
         self.episode = 0
         self.global_step = 0
         self.wall = 0.0
@@ -82,8 +82,9 @@ class Trainer:
         if episodes is not None:
             settings.train = dataclasses.replace(settings.train, episodes=episodes)
             cfg_path.write_text(json.dumps(settings.to_json(), indent=2))
-        trainer = cls(settings, out, progress)
-        if (out / CHECKPOINT).exists():
+        saved = (out / CHECKPOINT).exists()
+        trainer = cls(settings, out, progress, warm=not saved)  # a checkpoint replaces the --init weights
+        if saved:
             trainer.load(out / CHECKPOINT)
         return trainer
 

@@ -86,7 +86,7 @@ function onState(m) {
   const L = m.leader, deg = 180 / Math.PI;
   $("roll-sp").textContent = m.command[0].toFixed(1); $("roll").textContent = (L[3] * deg).toFixed(1);
   $("v-sp").textContent = m.command[1].toFixed(1); $("v").textContent = L[4].toFixed(1);
-  $("squad").textContent = `${m.followers.length} followers, ${m.controller_name}${m.shield ? `, shield on (${m.shielded.length} now)` : ""}`;
+  $("squad").textContent = `${m.followers.length} followers, ${m.controller_name}${m.shield ? `, shield on (${m.shielded.length} now)` : ""}${m.links ? `, ${m.links}` : ""}`;
   $("time").textContent = `${m.t.toFixed(1)} s (step ${m.step})${m.paused ? ", paused" : ""}`;
   $("factor").textContent = `${m.time_factor}×`;
   $("time-factor").value = String(m.time_factor);

@@ -1,0 +1,108 @@
+"""The separation shield's settings under imperfect radio links: which variant leaves fewest collisions.
+
+Every variant flies the same flocks (one seed), the same policy and the same packets, so the
+differences are the shield's. Each row: collision-steps (follower-steps closer than the collision
+distance to another follower), the collision rate, the reward (eq. 9), the shield's share of
+follower-steps, and the mean rho. The first row is the policy without the shield.
+
+Usage::
+
+    python experiments/shield_variants.py --checkpoint semp --followers 20 --episodes 100 --seed 7 \\
+        --delay 1 --loss 0.1 --out docs/results/safety/shield_variants.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from fwflock.config import ConfigError, LinkConfig, ShieldConfig
+from fwflock.eval.evaluate import evaluate_policy
+from fwflock.eval.policy import load_policy
+
+VARIANTS: list[tuple[str, dict | None]] = [
+    ("no shield", None),
+    ("default", {}),
+    ("stale_margin 0", {"stale_margin": 0.0}),
+    ("stale_margin 4 m", {"stale_margin": 4.0}),
+    ("margin 12 m", {"margin": 12.0}),
+    ("horizon 6 s", {"horizon": 6.0}),
+    ("stale_levels 3 (the others' setpoint changes)", {"stale_levels": 3}),
+    ("manoeuvre right", {"manoeuvre": "right"}),
+    ("manoeuvre right, stale_margin 0", {"manoeuvre": "right", "stale_margin": 0.0}),
+]
+
+
+def run(checkpoint: str, n: int, episodes: int, seed: int, links: LinkConfig) -> list[dict]:
+    pol = load_policy(checkpoint)
+    rows = []
+    for name, over in tqdm(VARIANTS, desc="variants"):
+        shield = None if over is None else ShieldConfig(**over)
+        r = evaluate_policy(pol.actor, n, episodes, 180, seed, pol.sim, pol.reward, shield=shield, links=links)
+        rate = float(r.collision_rate.mean())
+        rows.append(
+            {
+                "variant": name,
+                "shield": None if shield is None else dataclasses.asdict(shield),
+                "collision_steps": round(float(r.collision_rate.sum()) / 100 * 180 * n),
+                "collision_rate": rate,
+                "reward": float(r.reward.mean()),
+                "shield_rate": float(r.shield_rate.mean()),
+                "mean_rho": float(r.mean_rho.mean()),
+            }
+        )
+    return rows
+
+
+def table(rows: list[dict], head: str) -> str:
+    out = [head, "", "| variant | collision-steps | collision rate [%] | reward | shield share | mean rho [m] |"]
+    out.append("|---|---|---|---|---|---|")
+    for r in rows:
+        out.append(
+            f"| {r['variant']} | {r['collision_steps']} | {r['collision_rate']:.4f} | {r['reward']:.2f} | "
+            f"{r['shield_rate']:.4f} | {r['mean_rho']:.1f} |"
+        )
+    return "\n".join(out) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--checkpoint", default="semp")
+    p.add_argument("--followers", type=int, default=20)
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--delay", type=int, default=1)
+    p.add_argument("--loss", type=float, default=0.1)
+    p.add_argument("--out", help="write the table here (and the rows as JSON beside it)")
+    args = p.parse_args(argv)
+    try:
+        if args.followers < 2 or args.episodes < 1:
+            raise ConfigError("--followers must be >= 2 and --episodes >= 1")
+        links = LinkConfig(delay=args.delay, loss=args.loss)
+        torch.set_num_threads(1)
+        rows = run(args.checkpoint, args.followers, args.episodes, args.seed, links)
+    except ConfigError as e:
+        print(f"shield_variants: error: {e}", file=sys.stderr)
+        return 2
+    head = (
+        f"# {args.checkpoint}, n = {args.followers}, {args.episodes} flocks x 180 steps, seed {args.seed}, "
+        f"links: delay {args.delay} step(s), loss {args.loss:g}, dead reckoning"
+    )
+    text = table(rows, head)
+    print(text)
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text)
+        out.with_suffix(".json").write_text(json.dumps(rows, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
