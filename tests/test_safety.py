@@ -71,7 +71,8 @@ def test_stale_states_widen_the_prediction_and_the_right_rule_turns_both_right()
     fresh, old = torch.zeros(1, 1, 1), torch.ones(1, 1, 1)
     hold, wide = Shield(SIM), Shield(SIM, ShieldConfig(stale_levels=3))
     # With fresh states the hypotheses are all "it holds": the same prediction.
-    assert float(wide.closest_approach(head_on, a, fresh)) == pytest.approx(float(hold.closest_approach(head_on, a, fresh)))
+    same = float(hold.closest_approach(head_on, a, fresh))
+    assert float(wide.closest_approach(head_on, a, fresh)) == pytest.approx(same)
     # A step-old state: the other may have turned either way since, so the closest hypothesis is nearer;
     # every step of age also takes stale_margin off.
     base = float(hold.closest_approach(head_on, a, fresh))
@@ -83,9 +84,9 @@ def test_stale_states_widen_the_prediction_and_the_right_rule_turns_both_right()
     assert float(Shield(SIM)(ahead, drift)[0][0, 0, 0]) == pytest.approx(-SIM.max_roll_action)
     out, over = Shield(SIM, ShieldConfig(manoeuvre="right"))(ahead, drift)
     assert bool(over[0, 0]) and float(out[0, 0, 0]) == pytest.approx(SIM.max_roll_action)
-    with pytest.raises(ConfigError, match="ShieldConfig.manoeuvre"):
+    with pytest.raises(ConfigError, match=r"ShieldConfig\.manoeuvre"):
         ShieldConfig(manoeuvre="left")
-    with pytest.raises(ConfigError, match="ShieldConfig.stale_levels"):
+    with pytest.raises(ConfigError, match=r"ShieldConfig\.stale_levels"):
         ShieldConfig(stale_levels=0)
 
 

@@ -411,15 +411,16 @@ def test_training_through_imperfect_links_learns_from_what_was_received_and_resu
     truth = g.env.observe()
     assert torch.equal(g.obs.s_e[..., [3, 6]], truth.s_e[..., [3, 6]])  # its own roll and airspeed, exactly
     assert not torch.allclose(g.obs.s_o, truth.s_o)  # the others a step late
-    acted, (s_e, s_o, *_, s2_e, s2_o, _) = stored[-1]
+    acted, (*_, s2_o, _) = stored[-1]
     assert not torch.allclose(s2_o, g.env.observe(acted).s_o)  # s' as received too
     assert Settings.from_json(st.to_json()).links == links
 
     full, part = tmp_path / "full", tmp_path / "part"
     Trainer.create(st, full, progress=False).train()
-    Trainer.create(dataclasses.replace(st, train=dataclasses.replace(st.train, episodes=4)), part, progress=False).train()
+    short = dataclasses.replace(st, train=dataclasses.replace(st.train, episodes=4))
+    Trainer.create(short, part, progress=False).train()
     Trainer.resume(part, progress=False, episodes=6).train()
-    a, b = load_file(str(full / "semp__seed0" / "actor.safetensors")), load_file(str(part / "semp__seed0" / "actor.safetensors"))
+    a, b = (load_file(str(run / "semp__seed0" / "actor.safetensors")) for run in (full, part))
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
@@ -438,6 +439,7 @@ def test_init_starts_a_run_from_another_runs_weights(tmp_path, capsys):
         want = load_file(str(src / "semp__seed0" / f"{name}.safetensors"))
         assert all(torch.equal(g.member_weights(0)[i][k], want[k]) for k in want)
     assert not all(torch.equal(v, fresh[1][k]) for k, v in want.items())  # the critic trained: it is not the seed's
-    assert main(["train", "--preset", "smoke", "--embedding", "sa", "--init", str(src), "--out", str(tmp_path / "x")]) == 2
+    args = ["train", "--preset", "smoke", "--embedding", "sa", "--init", str(src), "--out", str(tmp_path / "x")]
+    assert main(args) == 2
     err = capsys.readouterr().err.strip()
     assert "--init" in err and "sa__seed0" in err and len(err.splitlines()) == 1

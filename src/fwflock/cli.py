@@ -254,7 +254,7 @@ def _add_shield(p: argparse.ArgumentParser, links: bool = False, switch: bool = 
 
     d = ShieldConfig()
     if switch:
-        p.add_argument("--shield", action="store_true", help="the runtime separation shield between policy and followers")
+        p.add_argument("--shield", action="store_true", help="the separation shield between policy and followers")
     p.add_argument("--shield-margin", type=float, default=d.margin, help="predicted approach that triggers it [m]")
     p.add_argument("--shield-horizon", type=float, default=d.horizon, help="its prediction horizon [s]")
     p.add_argument(

@@ -12,8 +12,13 @@ and airspeed (constant setpoints), itself flying the candidate action through eq
 - when the policy's action keeps the predicted approach at least ``margin`` from every other
   follower, it flies unchanged;
 - otherwise the follower flies the candidate, among those that keep ``margin``, closest to the
-  policy's action (in units of the box's half-widths); when none does, the one with the widest
-  predicted separation.
+  policy's action (in units of the box's half-widths; with ``manoeuvre="right"``, a right turn
+  first whenever one keeps the margin); when none does, the one with the widest predicted
+  separation.
+
+With imperfect links (:mod:`fwflock.safety.links`) each other follower's state has an age: each step
+of it takes ``stale_margin`` off that follower's predicted distance, and with ``stale_levels`` > 1
+the prediction also flies it with each of a grid of setpoint changes it may have made since.
 
 Geometrically: a follower about to pass another close turns and/or changes speed away, by the
 least change that restores the margin within the horizon. Both followers of a close pair decide
