@@ -16,7 +16,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -239,12 +238,7 @@ class LiveFlight:
         if self.radio is None:
             obs = observe(now[None, 0], shown[None], now[None, 1:], self.active[None])
         else:  # what each follower received instead of the truth
-            squad = SimpleNamespace(
-                state=now[None], leader_command=shown[None], active=self.active[None], sim_cfg=self.world
-            )
-            if self.radio.recv is None:
-                self.radio.reset(squad)
-            obs = self.radio.observe(squad)
+            obs = self.radio.observe_squad(now, shown, self.active, self.world)
             age = self.radio.others_age()
         setpoints = now[:, [3, 4]].clone()
         setpoints[0] = self.command

@@ -13,7 +13,6 @@ import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from types import SimpleNamespace
 
 import numpy as np
 import torch
@@ -131,10 +130,7 @@ def fly_highfi(
         shown = lsp if preview else flown
         obs = observe(now[None, 0], shown[None], now[None, 1:], active)
         if radio is not None:  # what each follower received instead of the truth
-            squad = SimpleNamespace(state=now[None], leader_command=shown[None], active=active, sim_cfg=sim)
-            if k == 0:
-                radio.reset(squad)
-            obs = radio.observe(squad)
+            obs = radio.observe_squad(now, shown, active[0], sim)
         acts = decide_each(actor, obs, high)  # each follower decides alone, from its own view
         if guard is not None:  # each row uses only that follower's own observation
             acts, over = guard(obs, acts, None if radio is None else radio.others_age())

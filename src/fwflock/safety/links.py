@@ -21,11 +21,12 @@ and the flock's generator (initial states, leader, disturbances) draws exactly a
 from __future__ import annotations
 
 from collections import deque
+from types import SimpleNamespace
 
 import torch
 from torch import Tensor
 
-from fwflock.config import LinkConfig
+from fwflock.config import LinkConfig, SimConfig
 from fwflock.mdp.observation import Observation, observe_received, others_index
 from fwflock.sim.flock import Flock
 from fwflock.sim.kinematics import FixedWingKinematics
@@ -67,6 +68,15 @@ class Links:
         """Send this step's broadcasts, deliver what arrives, and build eqs. (2)-(3) from it."""
         self.deliver(flock)
         return self.view(flock.active)
+
+    def observe_squad(self, state: Tensor, command: Tensor, active: Tensor, sim: SimConfig) -> Observation:
+        """:meth:`observe` for one squad flown outside the batched env (JSBSim, the station):
+        ``state [1+N, 6]`` with the leader first, its broadcast setpoints ``command [2]`` and
+        ``active [N]``. The first call starts the links from this truth."""
+        squad = SimpleNamespace(state=state[None], leader_command=command[None], active=active[None], sim_cfg=sim)
+        if self.recv is None:
+            self.reset(squad)
+        return self.observe(squad)
 
     def deliver(self, flock: Flock) -> None:
         """Send this step's broadcasts and deliver what arrives (once per decision step)."""
