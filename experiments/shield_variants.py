@@ -39,10 +39,10 @@ VARIANTS: list[tuple[str, dict | None]] = [
 ]
 
 
-def run(checkpoint: str, n: int, episodes: int, seed: int, links: LinkConfig) -> list[dict]:
+def run(checkpoint: str, n: int, episodes: int, seed: int, links: LinkConfig, first: int | None = None) -> list[dict]:
     pol = load_policy(checkpoint)
     rows = []
-    for name, over in tqdm(VARIANTS, desc="variants"):
+    for name, over in tqdm(VARIANTS[:first], desc="variants"):
         shield = None if over is None else ShieldConfig(**over)
         r = evaluate_policy(pol.actor, n, episodes, 180, seed, pol.sim, pol.reward, shield=shield, links=links)
         rate = float(r.collision_rate.mean())
@@ -79,20 +79,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--delay", type=int, default=1)
     p.add_argument("--loss", type=float, default=0.1)
+    p.add_argument("--intent", action="store_true", help="packets carry the sender's chosen setpoints (LinkConfig)")
+    p.add_argument("--first", type=int, help="only the first K variants")
     p.add_argument("--out", help="write the table here (and the rows as JSON beside it)")
     args = p.parse_args(argv)
     try:
         if args.followers < 2 or args.episodes < 1:
             raise ConfigError("--followers must be >= 2 and --episodes >= 1")
-        links = LinkConfig(delay=args.delay, loss=args.loss)
+        links = LinkConfig(delay=args.delay, loss=args.loss, intent=args.intent)
         torch.set_num_threads(1)
-        rows = run(args.checkpoint, args.followers, args.episodes, args.seed, links)
+        rows = run(args.checkpoint, args.followers, args.episodes, args.seed, links, args.first)
     except ConfigError as e:
         print(f"shield_variants: error: {e}", file=sys.stderr)
         return 2
     head = (
         f"# {args.checkpoint}, n = {args.followers}, {args.episodes} flocks x 180 steps, seed {args.seed}, "
         f"links: delay {args.delay} step(s), loss {args.loss:g}, dead reckoning"
+        + (" on sent intents" if args.intent else "")
     )
     text = table(rows, head)
     print(text)

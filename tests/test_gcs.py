@@ -313,3 +313,8 @@ def test_the_station_flies_through_imperfect_links(monkeypatch):
     f.step()
     assert int(f.radio.age[0, slot, 1:][f.active].max()) == 0  # the joiner heard everyone at once
     assert f.summary()["links"]["delay"] == 1
+    g = LiveFlight("rule", GcsConfig(followers=3), seed=0, links=LinkConfig(delay=1, intent=True))
+    g.step()
+    chosen = g.flown_sp.clone()  # the setpoints each follower chose at the first step
+    g.step()  # their packets of that step arrive now, carrying them
+    assert torch.allclose(g.radio.recv[0, 0, 2:4, 6:], chosen[2:4]) and g.summary()["links"]["intent"]

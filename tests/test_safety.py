@@ -129,9 +129,33 @@ def _fly(cfg, steps=8, seed=0):
         env.step(torch.zeros(2, 4, 2))
         truth.append(env.flock.state.clone())
         links.observe(env.flock)
-        got.append(links.recv.clone())
+        got.append(links.recv[..., :6].clone())
         ages.append(links.age.clone())
     return truth, got, ages
+
+
+def test_sent_intent_makes_dead_reckoning_exact_without_disturbances():
+    """A follower's packet carries the setpoints it chose when it left; flying them across a 1-step
+    delay recovers the present exactly when eq. (1) has no disturbance. Holding roll does not."""
+    sim = SimConfig(noise_xy=0.0, noise_psi=0.0, leader_noise=False)
+    gen = torch.Generator().manual_seed(3)
+    errs = {}
+    for intent in (False, True):
+        env = FlockEnv(2, sim, ScenarioConfig(min_followers=4, max_followers=4), seed=5)
+        env.reset()
+        links = Links(LinkConfig(delay=1, intent=intent), seed=0)
+        links.reset(env.flock)
+        worst = 0.0
+        for _ in range(6):
+            a = (torch.rand(2, 4, 2, generator=gen) * 2 - 1) * torch.tensor([sim.max_roll_action, sim.max_speed_action])
+            env.step(a)
+            links.deliver(env.flock)
+            seen = links._view[:, :, 1:, :2]  # [B, receivers, senders, xy]
+            true = env.flock.state[:, 1:, :2][:, None]
+            off = ~torch.eye(4, dtype=torch.bool)[None, :, :, None].expand_as(seen)
+            worst = max(worst, float((seen - true).abs()[off].max()))
+        errs[intent] = worst
+    assert errs[True] < 1e-3 < 0.1 < errs[False]
 
 
 def test_a_delayed_link_delivers_the_state_sent_delay_steps_before():

@@ -272,6 +272,7 @@ def _add_links(p: argparse.ArgumentParser) -> None:
     p.add_argument("--loss", type=float, default=0.0, help="radio packet loss probability [0, 1)")
     p.add_argument("--position-noise", type=float, default=0.0, help="noise on received positions, s.d. [m]")
     p.add_argument("--no-dead-reckoning", action="store_true", help="use received states as they are")
+    p.add_argument("--intent", action="store_true", help="packets carry the setpoints each follower chose")
 
 
 def _shield_config(args: argparse.Namespace):
@@ -291,7 +292,11 @@ def _link_config(args: argparse.Namespace):
     from fwflock.config import LinkConfig
 
     return LinkConfig(
-        delay=args.delay, loss=args.loss, position_noise=args.position_noise, dead_reckoning=not args.no_dead_reckoning
+        delay=args.delay,
+        loss=args.loss,
+        position_noise=args.position_noise,
+        dead_reckoning=not args.no_dead_reckoning,
+        intent=args.intent,
     )
 
 
@@ -615,7 +620,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     shield = _shield_config(args)
     md = robustness(
         args.out, args.checkpoint, args.followers, args.delays, args.losses, leaders, args.episodes, args.steps,
-        args.seed, shield, args.workers, args.ray, progress=not args.no_progress,
+        args.seed, shield, args.workers, args.ray, progress=not args.no_progress, intent=args.intent,
     )  # fmt: skip
     print(md.read_text())
     print(f"report: {md}\njson: {md.with_suffix('.json')}\nheatmap: {md.parent / 'collision_heatmap.png'}")
@@ -818,6 +823,7 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--steps", type=int, default=180, help="steps per episode")
     rb.add_argument("--seed", type=int, default=60000, help="seed of the flocks and the packets (shared by every cell)")
     _add_shield(rb, switch=False)  # the grid flies every cell with and without the shield
+    rb.add_argument("--intent", action="store_true", help="packets carry the setpoints each follower chose")
     rb.add_argument("--workers", type=int, default=2, help="local worker processes")
     rb.add_argument("--ray", metavar="ADDRESS", help="run the cells on Ray ('local' starts one here)")
     rb.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -471,6 +471,9 @@ class LinkConfig:
     dead_reckoning: bool = True
     """Each packet carries its send time, and the receiver carries every received state forward by
     its age under eq. (1), holding the sender's roll and airspeed (the leader's: its setpoints)."""
+    intent: bool = False
+    """Each follower's packet also carries the setpoints it chose to fly from its send time (as the
+    leader's carries its own), and dead reckoning flies those instead of holding roll and airspeed."""
 
     @property
     def perfect(self) -> bool:

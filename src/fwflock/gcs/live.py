@@ -169,6 +169,7 @@ class LiveFlight:
         self.shield_steps = 0
         self.follower_steps = 0
         self.radio = Links(self.link_cfg, seed=self.seed) if self.link_cfg is not None else None
+        self.flown_sp = self.squad.states()[:, [3, 4]].clone()  # what the links' intents carry
         for _ in range(self.cfg.followers):
             self.join()
 
@@ -238,7 +239,7 @@ class LiveFlight:
         if self.radio is None:
             obs = observe(now[None, 0], shown[None], now[None, 1:], self.active[None])
         else:  # what each follower received instead of the truth
-            obs = self.radio.observe_squad(now, shown, self.active, self.world)
+            obs = self.radio.observe_squad(now, shown, self.active, self.world, self.flown_sp)
             age = self.radio.others_age()
         setpoints = now[:, [3, 4]].clone()
         setpoints[0] = self.command
@@ -253,6 +254,7 @@ class LiveFlight:
             setpoints[1 + i] = action_to_setpoint(now[1 + i], acts[0, i], self.policy_sim)
         present = torch.cat((torch.ones(1, dtype=torch.bool), self.active))
         self.squad.advance(setpoints, present)
+        self.flown_sp = setpoints
         new = self.squad.states()
         self.flown = self.command.clone()
         r = compute_reward(observe(new[None, 0], self.command[None], new[None, 1:], self.active[None]), self.reward_cfg)

@@ -122,6 +122,7 @@ def fly_highfi(
     states.append(now[:, :5].numpy())
     preview = sim.leader_setpoint_obs == "coming"
     flown = now[0, [3, 4]]  # before the first step the leader "flew" its initial roll and airspeed
+    flown_sp = now[:, [3, 4]].clone()  # and every UAV its own (the setpoints the links' intents carry)
     for k in range(steps):
         lsp = torch.tensor(lead_sp[k], dtype=torch.float32)
         uavs[0].set_setpoints(float(lsp[0]), float(lsp[1]))
@@ -130,7 +131,7 @@ def fly_highfi(
         shown = lsp if preview else flown
         obs = observe(now[None, 0], shown[None], now[None, 1:], active)
         if radio is not None:  # what each follower received instead of the truth
-            obs = radio.observe_squad(now, shown, active[0], sim)
+            obs = radio.observe_squad(now, shown, active[0], sim, flown_sp)
         acts = decide_each(actor, obs, high)  # each follower decides alone, from its own view
         if guard is not None:  # each row uses only that follower's own observation
             acts, over = guard(obs, acts, None if radio is None else radio.others_age())
@@ -138,6 +139,7 @@ def fly_highfi(
         for i in range(n):
             phi_d, v_d = action_to_setpoint(now[1 + i], acts[0, i], sim).tolist()
             uavs[1 + i].set_setpoints(phi_d, v_d)
+            flown_sp[1 + i] = torch.tensor([phi_d, v_d])
         for u in uavs:
             u.run(sim.dt)
         now = read()

@@ -26,7 +26,7 @@ from types import SimpleNamespace
 import torch
 from torch import Tensor
 
-from fwflock.config import LinkConfig, SimConfig
+from fwflock.config import ConfigError, LinkConfig, SimConfig
 from fwflock.mdp.observation import Observation, observe_received, others_index
 from fwflock.sim.flock import Flock
 from fwflock.sim.kinematics import FixedWingKinematics
@@ -42,21 +42,25 @@ class Links:
         self.cfg = cfg or LinkConfig()
         self.generator = torch.Generator().manual_seed(seed)
         self.history: deque = deque(maxlen=self.cfg.delay + 1)
-        self.recv: Tensor | None = None  # [B, N receivers, 1+N senders, 6]
+        self.recv: Tensor | None = None  # [B, N receivers, 1+N senders, 8]: state and intent as received
         self.recv_sp: Tensor | None = None  # [B, N, 2]: the leader's setpoints as received
         self.member: Tensor | None = None  # [B, N]: who was in the squad at the last step
         self.age: Tensor | None = None  # [B, N, 1+N]: steps since each received value was measured
 
     @staticmethod
     def _broadcast(flock: Flock) -> tuple[Tensor, Tensor, Tensor]:
-        return flock.state.clone(), flock.leader_command.clone(), flock.active.clone()
+        """What every UAV sends now: ``[B, 1+N, 8]`` its state and, in the last two columns, the
+        setpoints it will fly from now (held roll and airspeed until they are known, one step later),
+        the leader's setpoints, and who is in the squad."""
+        state = flock.state
+        return torch.cat((state, state[..., [3, 4]]), -1), flock.leader_command.clone(), flock.active.clone()
 
     def reset(self, flock: Flock) -> None:
         """Start every link from the current truth (the squad exchanged states before take-off)."""
         truth = self._broadcast(flock)
         self.history.clear()
         for _ in range(self.cfg.delay + 1):
-            self.history.append(truth)
+            self.history.append(tuple(t.clone() for t in truth))
         b, n = flock.active.shape
         self.recv = truth[0][:, None].expand(b, n, -1, -1).clone()
         self.recv_sp = truth[1][:, None].expand(b, n, -1).clone()
@@ -69,11 +73,16 @@ class Links:
         self.deliver(flock)
         return self.view(flock.active)
 
-    def observe_squad(self, state: Tensor, command: Tensor, active: Tensor, sim: SimConfig) -> Observation:
+    def observe_squad(
+        self, state: Tensor, command: Tensor, active: Tensor, sim: SimConfig, setpoints: Tensor | None = None
+    ) -> Observation:
         """:meth:`observe` for one squad flown outside the batched env (JSBSim, the station):
-        ``state [1+N, 6]`` with the leader first, its broadcast setpoints ``command [2]`` and
-        ``active [N]``. The first call starts the links from this truth."""
+        ``state [1+N, 6]`` with the leader first, its broadcast setpoints ``command [2]``,
+        ``active [N]`` and ``setpoints [1+N, 2]``, those flown in the step just ended (needed with
+        ``intent``). The first call starts the links from this truth."""
         squad = SimpleNamespace(state=state[None], leader_command=command[None], active=active[None], sim_cfg=sim)
+        if setpoints is not None:
+            squad.setpoint = setpoints[None]
         if self.recv is None:
             self.reset(squad)
         return self.observe(squad)
@@ -83,6 +92,8 @@ class Links:
         if self.recv is None:
             self.reset(flock)
         cfg = self.cfg
+        if cfg.intent:  # the setpoints chosen when the last packet left are flown now: it carries them
+            self.history[-1][0][:, 1:, 6:] = self._setpoints(flock)
         truth, sp, active = self._broadcast(flock)
         self.history.append((truth, sp, active))
         sent, sent_sp, sent_active = self.history[0]  # what left `delay` steps ago
@@ -110,8 +121,16 @@ class Links:
             self.recv_sp = sent_sp[:, None].expand(b, n, 2).clone()
             self.age = age_pkt
         self.member = active.clone()
-        self._own = truth[:, 1:]
-        self._view = self._reckon() if cfg.dead_reckoning else self.recv
+        self._own = truth[:, 1:, :6]
+        self._view = self._reckon() if cfg.dead_reckoning else self.recv[..., :6]
+
+    @staticmethod
+    def _setpoints(flock: Flock) -> Tensor:
+        """``[B, N, 2]`` the setpoints the followers fly in the coming step (chosen a step ago)."""
+        sp = getattr(flock, "setpoint", None)
+        if sp is None:
+            raise ConfigError("LinkConfig.intent needs the followers' setpoints, which this squad does not give")
+        return sp[:, 1:]
 
     def view(self, mask: Tensor) -> Observation:
         """Eqs. (2)-(3) of the followers in ``mask [B, N]`` from what was delivered last (each
@@ -121,13 +140,15 @@ class Links:
         return observe_received(self._own, v[:, :, 0], self.recv_sp, v[:, :, 1:], mask)
 
     def _reckon(self) -> Tensor:
-        """Every received state carried forward by its age (eq. 1, held roll and airspeed)."""
-        state = self.recv.clone()
+        """Every received state ``[B, N, 1+N, 6]`` carried forward by its age under eq. (1): the
+        leader flies its broadcast setpoints, a follower its sent intent (``intent``) or else its
+        roll and airspeed held."""
+        state = self.recv[..., :6].clone()
         age = self.age.clamp(max=MAX_RECKONING)
         top = int(age.max()) if age.numel() else 0
         if top == 0:
             return state
-        setpoint = state[..., [3, 4]].clone()
+        setpoint = (self.recv[..., 6:] if self.cfg.intent else state[..., [3, 4]]).clone()
         setpoint[:, :, 0] = self.recv_sp  # the leader flies its broadcast setpoints
         eta = torch.zeros((*state.shape[:-1], 3), dtype=state.dtype)
         for k in range(top):
