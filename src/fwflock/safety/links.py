@@ -9,8 +9,9 @@ step. Over each link (sender j, receiver i), independently:
 
 Packets carry their send time. With ``LinkConfig.dead_reckoning`` (the default) the receiver carries
 each received state forward by its age under eq. (1) without disturbance, the sender holding its
-roll and airspeed (the leader: its broadcast setpoints). :attr:`Links.age` is each link's age in
-steps, which the shield turns into extra margin.
+roll and airspeed (the leader: its broadcast setpoints). With ``LinkConfig.intent`` a follower's
+packet also carries the setpoints it chose when it left, and dead reckoning flies those instead.
+:attr:`Links.age` is each link's age in steps, which the shield turns into extra margin.
 
 A follower knows its own state exactly. A follower that joins introduces itself: its first packet
 to each receiver arrives at once, and a new follower receives everyone's current broadcast. The
