@@ -39,10 +39,19 @@ VARIANTS: list[tuple[str, dict | None]] = [
 ]
 
 
-def run(checkpoint: str, n: int, episodes: int, seed: int, links: LinkConfig, first: int | None = None) -> list[dict]:
+def run(
+    checkpoint: str,
+    n: int,
+    episodes: int,
+    seed: int,
+    links: LinkConfig,
+    first: int | None = None,
+    pick: list[int] | None = None,
+) -> list[dict]:
     pol = load_policy(checkpoint)
     rows = []
-    for name, over in tqdm(VARIANTS[:first], desc="variants"):
+    chosen = [VARIANTS[k] for k in pick] if pick else VARIANTS[:first]
+    for name, over in tqdm(chosen, desc="variants"):
         shield = None if over is None else ShieldConfig(**over)
         r = evaluate_policy(pol.actor, n, episodes, 180, seed, pol.sim, pol.reward, shield=shield, links=links)
         rate = float(r.collision_rate.mean())
@@ -81,6 +90,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--loss", type=float, default=0.1)
     p.add_argument("--intent", action="store_true", help="packets carry the sender's chosen setpoints (LinkConfig)")
     p.add_argument("--first", type=int, help="only the first K variants")
+    p.add_argument("--pick", type=int, nargs="+", help="only these variants (0-based rows of the table)")
     p.add_argument("--out", help="write the table here (and the rows as JSON beside it)")
     args = p.parse_args(argv)
     try:
@@ -88,7 +98,9 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError("--followers must be >= 2 and --episodes >= 1")
         links = LinkConfig(delay=args.delay, loss=args.loss, intent=args.intent)
         torch.set_num_threads(1)
-        rows = run(args.checkpoint, args.followers, args.episodes, args.seed, links, args.first)
+        if args.pick and not all(0 <= k < len(VARIANTS) for k in args.pick):
+            raise ConfigError(f"--pick must be rows 0..{len(VARIANTS) - 1} (got {args.pick})")
+        rows = run(args.checkpoint, args.followers, args.episodes, args.seed, links, args.first, args.pick)
     except ConfigError as e:
         print(f"shield_variants: error: {e}", file=sys.stderr)
         return 2

@@ -155,6 +155,7 @@ def test_sent_intent_makes_dead_reckoning_exact_without_disturbances():
             off = ~torch.eye(4, dtype=torch.bool)[None, :, :, None].expand_as(seen)
             worst = max(worst, float((seen - true).abs()[off].max()))
         errs[intent] = worst
+        assert (links.others_age() == (0 if intent else 1)).all()  # steps the shield has to guess
     assert errs[True] < 1e-3 < 0.1 < errs[False]
 
 

@@ -157,10 +157,12 @@ class Links:
         return state
 
     def others_age(self) -> Tensor:
-        """``[B, N, N-1]`` the age of each other follower's state in the s^o layout (eq. 3)."""
+        """``[B, N, N-1]`` in the s^o layout (eq. 3), the steps of each other follower's flight that
+        the receiver has to guess: the age of its state, less the step its sent intent covers."""
         n = self.age.shape[1]
         rows = torch.arange(n)[:, None].expand(n, n - 1)
-        return self.age[:, :, 1:][:, rows, others_index(n)]
+        age = self.age[:, :, 1:][:, rows, others_index(n)]
+        return (age - 1).clamp(min=0) if self.cfg.intent and self.cfg.dead_reckoning else age
 
 
 __all__ = ["Links"]
