@@ -45,12 +45,11 @@ def run(
     episodes: int,
     seed: int,
     links: LinkConfig,
-    first: int | None = None,
     pick: list[int] | None = None,
 ) -> list[dict]:
     pol = load_policy(checkpoint)
     rows = []
-    chosen = [VARIANTS[k] for k in pick] if pick else VARIANTS[:first]
+    chosen = [VARIANTS[k] for k in pick] if pick else VARIANTS
     for name, over in tqdm(chosen, desc="variants"):
         shield = None if over is None else ShieldConfig(**over)
         r = evaluate_policy(pol.actor, n, episodes, 180, seed, pol.sim, pol.reward, shield=shield, links=links)
@@ -89,7 +88,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--delay", type=int, default=1)
     p.add_argument("--loss", type=float, default=0.1)
     p.add_argument("--intent", action="store_true", help="packets carry the sender's chosen setpoints (LinkConfig)")
-    p.add_argument("--first", type=int, help="only the first K variants")
     p.add_argument("--pick", type=int, nargs="+", help="only these variants (0-based rows of the table)")
     p.add_argument("--out", help="write the table here (and the rows as JSON beside it)")
     args = p.parse_args(argv)
@@ -100,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         torch.set_num_threads(1)
         if args.pick and not all(0 <= k < len(VARIANTS) for k in args.pick):
             raise ConfigError(f"--pick must be rows 0..{len(VARIANTS) - 1} (got {args.pick})")
-        rows = run(args.checkpoint, args.followers, args.episodes, args.seed, links, args.first, args.pick)
+        rows = run(args.checkpoint, args.followers, args.episodes, args.seed, links, args.pick)
     except ConfigError as e:
         print(f"shield_variants: error: {e}", file=sys.stderr)
         return 2
