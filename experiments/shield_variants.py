@@ -87,7 +87,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--delay", type=int, default=1)
     p.add_argument("--loss", type=float, default=0.1)
-    p.add_argument("--intent", action="store_true", help="packets carry the sender's chosen setpoints (LinkConfig)")
+    p.add_argument(
+        "--intent", action=argparse.BooleanOptionalAction, default=True,
+        help="packets carry the sender's chosen setpoints (LinkConfig; default: on)",
+    )  # fmt: skip
     p.add_argument("--pick", type=int, nargs="+", help="only these variants (0-based rows of the table)")
     p.add_argument("--out", help="write the table here (and the rows as JSON beside it)")
     args = p.parse_args(argv)
@@ -105,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     head = (
         f"# {args.checkpoint}, n = {args.followers}, {args.episodes} flocks x 180 steps, seed {args.seed}, "
         f"links: delay {args.delay} step(s), loss {args.loss:g}, dead reckoning"
-        + (" on sent intents" if args.intent else "")
+        + (" on sent intents" if args.intent else " on held roll and airspeed")
     )
     text = table(rows, head)
     print(text)

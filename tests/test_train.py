@@ -414,6 +414,9 @@ def test_training_through_imperfect_links_learns_from_what_was_received_and_resu
     acted, (*_, s2_o, _) = stored[-1]
     assert not torch.allclose(s2_o, g.env.observe(acted).s_o)  # s' as received too
     assert Settings.from_json(st.to_json()).links == links
+    saved = st.to_json()
+    saved["links"] = {k: v for k, v in saved["links"].items() if k != "intent"}  # a run from before intents
+    assert Settings.from_json(saved).links == dataclasses.replace(links, intent=False)
 
     full, part = tmp_path / "full", tmp_path / "part"
     Trainer.create(st, full, progress=False).train()

@@ -471,9 +471,11 @@ class LinkConfig:
     dead_reckoning: bool = True
     """Each packet carries its send time, and the receiver carries every received state forward by
     its age under eq. (1), holding the sender's roll and airspeed (the leader's: its setpoints)."""
-    intent: bool = False
+    intent: bool = True
     """Each follower's packet also carries the setpoints it chose to fly from its send time (as the
-    leader's carries its own), and dead reckoning flies those instead of holding roll and airspeed."""
+    leader's carries its own, eq. 2), and dead reckoning flies those instead of holding roll and
+    airspeed. On by default: behind the shield it leaves a quarter of the collision-steps that
+    held setpoints do (docs/safety.md); off, packets carry states only."""
 
     @property
     def perfect(self) -> bool:
@@ -490,6 +492,7 @@ class LinkConfig:
             c, "position_noise", "in [0, 100] m", self.position_noise,
         )  # fmt: skip
         _check(isinstance(self.dead_reckoning, bool), c, "dead_reckoning", "true or false", self.dead_reckoning)
+        _check(isinstance(self.intent, bool), c, "intent", "true or false", self.intent)
 
 
 GCS_BACKENDS = ("kinematic", "jsbsim")

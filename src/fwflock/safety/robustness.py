@@ -145,7 +145,7 @@ def robustness(
     workers: int = 2,
     ray_address: str | None = None,
     progress: bool = True,
-    intent: bool = False,
+    intent: bool = True,
 ) -> Path:
     """Fly the grid and write ``robustness.md``, ``robustness.json`` and ``collision_heatmap.png``;
     ``intent``: packets carry the followers' chosen setpoints (:class:`~fwflock.config.LinkConfig`)."""

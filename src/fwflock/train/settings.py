@@ -157,6 +157,7 @@ class Settings:
             reward=RewardConfig(**d["reward"]),
             net=net_config_from_json(d["net"]),
             device=d.get("device", "cpu"),
-            links=LinkConfig(**d.get("links", {})),  # runs saved before links existed had perfect ones
+            # runs saved before links existed had perfect ones, and before intents, packets without them
+            links=LinkConfig(**{"intent": False, **d["links"]}) if "links" in d else LinkConfig(),
             init=d.get("init", ""),
         )
