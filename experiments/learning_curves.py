@@ -14,6 +14,9 @@ Usage::
 
     python experiments/learning_curves.py --run coming=RUN/semp__seed1 --run coming=RUN/semp__seed2 \\
         --run flown=RUN2/semp__seed1 --followers 6 --episodes 30 --out docs/results/preview
+
+With ``--reuse``, the rows of an earlier ``OUT/curves.csv`` flown on the same flocks are kept, so a
+run that trained on is brought up to date by flying its new snapshots only.
 """
 
 from __future__ import annotations
@@ -62,6 +65,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=20000, help="seed of the held-out flocks")
     ap.add_argument("--every", type=int, default=1, help="evaluate every k-th snapshot")
     ap.add_argument("--out", required=True, help="output folder")
+    ap.add_argument(
+        "--reuse", action="store_true",
+        help="keep the rows of OUT/curves.csv flown on the same flocks (seed, episodes, steps, leaders, n) "
+        "and fly only the snapshots they lack",
+    )  # fmt: skip
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     try:
@@ -82,15 +90,29 @@ def main(argv: list[str] | None = None) -> int:
         print(f"learning_curves: error: {e}", file=sys.stderr)
         return 2
     ev = (args.followers, args.episodes, args.steps, args.seed)
+    cells = {(ld, n) for ld in leaders for n in args.followers}
+    kept = _reusable(out / "curves.csv", args, cells) if args.reuse else {}
     rows: list[dict] = []
-    rule = evaluate_table(rule_controller(), *ev, SimConfig(), RewardConfig(), tuple(leaders))
-    rows += [{"label": "rule", "run": "rule", "episode": 0, **r} for r in rule]
-    jobs = [(label, run, ep, path) for label, run, snaps in runs for ep, path in snaps]
+
+    def fly(label: str, run: str, ep: int, make) -> None:
+        if (label, run, ep) in kept:
+            rows.extend(kept[(label, run, ep)])
+            return
+        rows.extend({"label": label, "run": run, "episode": ep, "seed": args.seed, **r} for r in make())
+
+    fly("rule", "rule", 0, lambda: evaluate_table(rule_controller(), *ev, SimConfig(), RewardConfig(), tuple(leaders)))
+    jobs = [(label, str(run), ep, path) for label, run, snaps in runs for ep, path in snaps]
+    todo = [j for j in jobs if j[:3] not in kept]
+    if args.reuse:
+        print(f"reusing {len(jobs) - len(todo)} of {len(jobs)} snapshots from {out / 'curves.csv'}")
     for label, run, ep, path in tqdm(jobs, desc="snapshots", unit="snap"):
-        pol = load_policy(path)
-        res = evaluate_table(as_controller(pol.actor), *ev, pol.sim, pol.reward, tuple(leaders))
-        rows += [{"label": label, "run": str(run), "episode": ep, **r} for r in res]
-    keys = ["label", "run", "episode", "leader", "followers", "episodes", "steps"]
+
+        def make(path=path):
+            pol = load_policy(path)
+            return evaluate_table(as_controller(pol.actor), *ev, pol.sim, pol.reward, tuple(leaders))
+
+        fly(label, run, ep, make)
+    keys = ["label", "run", "episode", "seed", "leader", "followers", "episodes", "steps"]
     keys += [f"{m}_{s}" for m in METRICS for s in ("mean", "var")]
     with open(out / "curves.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys)
@@ -101,6 +123,27 @@ def main(argv: list[str] | None = None) -> int:
     print((out / "summary.md").read_text())
     print(f"curves: {out / 'curves.csv'}\nfigure: {out / 'curves.png'}")
     return 0
+
+
+def _reusable(path: Path, args: argparse.Namespace, cells: set) -> dict:
+    """``{(label, run, episode): rows}`` of an earlier ``curves.csv`` flown on the flocks asked for
+    now, for the snapshots that have a row for every (leader, n); rows without a seed are not reused."""
+    if not path.exists():
+        return {}
+    found: dict = defaultdict(list)
+    with open(path, newline="") as fh:
+        for r in csv.DictReader(fh):
+            if r.get("seed") != str(args.seed) or int(r["episodes"]) != args.episodes or int(r["steps"]) != args.steps:
+                continue
+            r = {k: (v if k in ("label", "run", "leader") else _number(v)) for k, v in r.items()}
+            if (r["leader"], r["followers"]) in cells:
+                found[(r["label"], r["run"], r["episode"])].append(r)
+    return {k: v for k, v in found.items() if {(r["leader"], r["followers"]) for r in v} == cells}
+
+
+def _number(v: str) -> int | float:
+    f = float(v)
+    return int(f) if f.is_integer() and "." not in v and "e" not in v else f
 
 
 def _per_snapshot(rows: list[dict]) -> dict:
