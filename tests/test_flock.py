@@ -173,3 +173,23 @@ def test_partial_reset_leaves_other_flocks_alone():
     assert torch.equal(env.flock.state[0], before[0]) and torch.equal(env.flock.state[2], before[2])
     assert not torch.equal(env.flock.state[1], before[1])
     assert env.flock.t.tolist() == [4, 0, 4]
+
+
+def test_dynamics_randomization_draws_one_model_per_flock_per_episode():
+    from fwflock.config import X8_DYNAMICS
+
+    sc = ScenarioConfig(dynamics_randomization="x8")
+    f = Flock(64, SimConfig(), sc, seed=4)
+    assert Flock(2, SimConfig(), ScenarioConfig(), seed=4).dyn is None  # the default: SimConfig's model
+    f.reset()
+    first = f.dyn.clone()
+    assert first.shape == (64, 1, 4)
+    for j, (_, lo, hi) in enumerate(X8_DYNAMICS):
+        assert bool(((first[..., j] >= lo) & (first[..., j] <= hi)).all()) and float(first[..., j].std()) > 0
+    mask = torch.zeros(64, dtype=torch.bool)
+    mask[:5] = True
+    f.reset(mask)
+    assert not torch.equal(f.dyn[:5], first[:5]) and torch.equal(f.dyn[5:], first[5:])  # redrawn at a reset only
+    g = Flock(64, SimConfig(), sc, seed=4)
+    g.reset()
+    assert torch.equal(g.dyn, first)  # seeded

@@ -162,8 +162,8 @@ def test_compiled_fused_engine_matches_reference():
     torch.testing.assert_close(fus.act(batch.s_e, batch.s_o, batch.mask), ref.act(batch.s_e, batch.s_o, batch.mask))
 
 
-@pytest.mark.parametrize("near_penalty", [0.0, 50.0])
-def test_compiled_act_and_store_matches_the_eager_step(near_penalty):
+@pytest.mark.parametrize(("near_penalty", "dynamics"), [(0.0, ()), (50.0, ()), (0.0, "x8")])
+def test_compiled_act_and_store_matches_the_eager_step(near_penalty, dynamics):
     """The compiled acting/environment/replay step stores exactly what the eager Group.step stores:
     the same s, a, shaped reward and s' (with the leader's coming setpoints in s'), for a mixed
     leader, with followers joining and leaving. Catches a wrong stored reward (e.g. the pre-action
@@ -177,7 +177,7 @@ def test_compiled_act_and_store_matches_the_eager_step(near_penalty):
     groups = []
     for compile in (False, True):
         train = dataclasses.replace(PRESETS["smoke"], compile=compile, near_penalty=near_penalty, near_distance=30.0)
-        sc = ScenarioConfig(leader="mixture", max_followers=6)
+        sc = ScenarioConfig(leader="mixture", max_followers=6, dynamics_randomization=dynamics)
         st = Settings(["semp"], [0, 1], "smoke", train, SimConfig(), sc, RewardConfig(), NetConfig())
         groups.append(Group("semp", [0, 1], st))
     from fwflock.sim.flock import NEVER

@@ -151,3 +151,42 @@ def test_action_to_setpoint_clips_as_eqs_4_5():
     rb = math.pi / 6
     torch.testing.assert_close(sp[:, 0], torch.tensor([rb, -rb, 0.15, 0.0, 0.0, 0.0]))
     torch.testing.assert_close(sp[:, 1], torch.tensor([15.0, 15.0, 15.0, 18.0, 12.0, 15.5]))
+
+
+def _turn_rate(cfg, dyn=None, phi=0.3, v=15.0):
+    kin = FixedWingKinematics(cfg)
+    s = kin.step(
+        _state(phi, v), torch.tensor([[phi, v]], dtype=torch.float64), torch.zeros(1, 3, dtype=torch.float64), dyn
+    )
+    return float(s[0, PSI])
+
+
+def test_turn_rate_factor_scales_eq_1_and_one_is_the_paper():
+    paper = _turn_rate(SimConfig(**QUIET))
+    assert paper == pytest.approx(-9.8 / 15.0 * math.tan(0.3), rel=1e-6)
+    assert _turn_rate(SimConfig(turn_rate_factor=0.92, **QUIET)) == pytest.approx(0.92 * paper, rel=1e-9)
+    dyn = torch.tensor([[0.5, 1.0, 1.0, 0.92]], dtype=torch.float64)
+    assert _turn_rate(SimConfig(**QUIET), dyn) == pytest.approx(0.92 * paper, rel=1e-9)
+
+
+def test_slowing_down_has_its_own_lag():
+    cfg = SimConfig(tau_speed=1.0, tau_speed_down=3.0, **QUIET)
+    kin = FixedWingKinematics(cfg)
+    s = _state(0.0, 15.0, batch=(2,))
+    sp = torch.tensor([[0.0, 18.0], [0.0, 12.0]], dtype=torch.float64)
+    out = kin.step(s, sp, torch.zeros(2, 3, dtype=torch.float64))
+    assert float(out[0, V]) == pytest.approx(18.0 - 3.0 * math.exp(-1.0), abs=1e-4)  # up: tau_speed
+    assert float(out[1, V]) == pytest.approx(12.0 + 3.0 * math.exp(-1.0 / 3.0), abs=1e-4)  # down: tau_speed_down
+
+
+def test_nominal_parameters_fly_as_the_config():
+    cfg = SimConfig(**QUIET)
+    gen = torch.Generator().manual_seed(0)
+    s = _state(batch=(3, 4))
+    s[..., PHI] = torch.rand(3, 4, generator=gen, dtype=torch.float64) * 0.4 - 0.2
+    s[..., V] = 12 + 6 * torch.rand(3, 4, generator=gen, dtype=torch.float64)
+    sp = torch.stack((torch.full((3, 4), 0.3), torch.full((3, 4), 14.0)), -1).double()
+    eta = torch.zeros(3, 4, 3, dtype=torch.float64)
+    dyn = torch.tensor([cfg.tau_roll, cfg.tau_speed, cfg.tau_speed, 1.0], dtype=torch.float64).expand(3, 1, 4)
+    kin = FixedWingKinematics(cfg)
+    torch.testing.assert_close(kin.step(s, sp, eta, dyn), kin.step(s, sp, eta), rtol=1e-12, atol=1e-12)

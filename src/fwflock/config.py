@@ -31,6 +31,42 @@ def _finite(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
+DYNAMICS_FIELDS = {
+    "tau_roll": (0.05, 5.0),
+    "tau_speed": (0.05, 10.0),
+    "tau_speed_down": (0.05, 10.0),
+    "turn_rate_factor": (0.5, 1.5),
+}
+"""The SimConfig fields that ``ScenarioConfig.dynamics_randomization`` may draw, with their bounds."""
+X8_DYNAMICS = (
+    ("tau_roll", 0.5, 0.6),
+    ("tau_speed", 1.0, 1.2),
+    ("tau_speed_down", 1.0, 3.1),
+    ("turn_rate_factor", 0.91, 1.0),
+)
+"""From eq. (1)'s defaults to the X8 fitted in JSBSim (docs/jsbsim.md, ``fwflock highfi-fit``):
+tau_phi 0.56 s, tau_v 1.1 s up and 3.1 s down, turn rate 0.91-0.93 of eq. (1)."""
+
+
+def _dynamics_ranges(value: Any) -> tuple[tuple[str, float, float], ...]:
+    """``ScenarioConfig.dynamics_randomization`` validated, as a tuple of (field, low, high)."""
+    if value == "x8":
+        return X8_DYNAMICS
+    rule = f"'x8' or a list of (field, low, high) with field one of {tuple(DYNAMICS_FIELDS)}"
+    ok = isinstance(value, (tuple, list))
+    ok = ok and all(isinstance(t, (tuple, list)) and len(t) == 3 and t[0] in DYNAMICS_FIELDS for t in value)
+    _check(ok, "ScenarioConfig", "dynamics_randomization", rule, value)
+    names = [t[0] for t in value]
+    _check(len(set(names)) == len(names), "ScenarioConfig", "dynamics_randomization", "fields named once", value)
+    for name, lo, hi in value:
+        a, b = DYNAMICS_FIELDS[name]
+        _check(
+            _finite(lo) and _finite(hi) and a <= lo <= hi <= b,
+            "ScenarioConfig", "dynamics_randomization", f"{name} bounds with {a} <= low <= high <= {b}", (name, lo, hi),
+        )  # fmt: skip
+    return tuple((str(n), float(lo), float(hi)) for n, lo, hi in value)
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """Fixed-wing kinematics (eq. 1) and the action-to-setpoint rules (eqs. 4-5)."""
@@ -51,6 +87,12 @@ class SimConfig:
     """Damping ratio of the second-order roll response [-]. Ours."""
     tau_speed: float = 1.0
     """Time constant tau_v of the first-order airspeed response f_v [s]. Ours."""
+    tau_speed_down: float | None = None
+    """Time constant of f_v while slowing down (v > v_d) [s]; None: ``tau_speed`` both ways, the
+    default. The X8 in JSBSim has only drag to brake with: 3.1 s down, 1.1 s up (docs/jsbsim.md). Ours."""
+    turn_rate_factor: float = 1.0
+    """k in dpsi/dt = -k (g / v) tan(phi) + eta_psi; 1 is eq. (1), the default. The X8 in JSBSim
+    turns at 0.92 times eq. (1)'s rate (``fwflock highfi-fit``). Ours."""
     noise_xy: float = 0.5
     """Std of the position disturbances eta_x, eta_y [m/s], drawn once per decision step. Ours."""
     noise_psi: float = math.radians(1.0)
@@ -87,6 +129,10 @@ class SimConfig:
         for name in ("noise_xy", "noise_psi"):
             v = getattr(self, name)
             _check(_finite(v) and v >= 0, c, name, "a finite number >= 0", v)
+        v = self.tau_speed_down
+        _check(v is None or (_finite(v) and v > 0), c, "tau_speed_down", "None or a finite number > 0", v)
+        v = self.turn_rate_factor
+        _check(_finite(v) and 0.5 <= v <= 1.5, c, "turn_rate_factor", "in [0.5, 1.5]", v)
         _check(isinstance(self.substeps, int) and self.substeps >= 1, c, "substeps", "an integer >= 1", self.substeps)
         _check(self.roll_model in ROLL_MODELS, c, "roll_model", f"one of {ROLL_MODELS}", self.roll_model)
         _check(self.dtype in DTYPES, c, "dtype", f"one of {DTYPES}", self.dtype)
@@ -153,6 +199,11 @@ class ScenarioConfig:
     """See ``init_speed_min`` [m/s]. Ours."""
     spawn_candidates: int = 32
     """Candidate positions tried per follower when enforcing the spawn separation. Ours."""
+    dynamics_randomization: tuple[tuple[str, float, float], ...] | str = ()
+    """Per-episode randomization of the kinematic model: (SimConfig field, low, high) triples, each
+    field drawn uniformly per flock at every reset, the same for all its UAVs; fields:
+    ``DYNAMICS_FIELDS``. ``'x8'`` names ``X8_DYNAMICS``, the ranges between eq. (1)'s defaults and
+    the X8 fitted in JSBSim. Empty (the default): the fixed model of ``SimConfig``. Ours."""
 
     def __post_init__(self) -> None:
         c = "ScenarioConfig"
@@ -190,6 +241,7 @@ class ScenarioConfig:
             self.leader_mixture,
         )
         object.__setattr__(self, "leader_mixture", tuple((k, float(w)) for k, w in mix))
+        object.__setattr__(self, "dynamics_randomization", _dynamics_ranges(self.dynamics_randomization))
         _check(
             _finite(self.path_min_bank) and 0 <= self.path_min_bank <= self.path_max_bank,
             c,
@@ -806,6 +858,7 @@ def sim_config_from_json(d: dict[str, Any]) -> SimConfig:
 def scenario_config_from_json(d: dict[str, Any]) -> ScenarioConfig:
     """A :class:`ScenarioConfig` from its JSON form (JSON lists back to tuples)."""
     d = dict(d)
-    if "leader_mixture" in d:
-        d["leader_mixture"] = tuple(tuple(p) for p in d["leader_mixture"])
+    for key in ("leader_mixture", "dynamics_randomization"):
+        if key in d and not isinstance(d[key], str):
+            d[key] = tuple(tuple(p) for p in d[key])
     return ScenarioConfig(**d)

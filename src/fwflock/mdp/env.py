@@ -102,8 +102,9 @@ class FlockEnv:
             t: Tensor,
             join_step: Tensor,
             leave_step: Tensor,
+            dyn: Tensor | None = None,
         ) -> Transition:
-            state, setpoint = flock._advance_impl(state, setpoint, actions, active, sp_leader, eta)
+            state, setpoint = flock._advance_impl(state, setpoint, actions, active, sp_leader, eta, dyn)
             t = t + 1
             now = membership(t, join_step, leave_step)
             changed = torch.stack(((now & ~active).any(), (now != active).any()))  # [joined, joined or left]
@@ -162,7 +163,7 @@ class FlockEnv:
         f = self.flock
         actions = f.check_actions(actions)
         sp_l, eta = f.draw()
-        tr = self._physics(f.state, f.setpoint, actions, f.active, sp_l, eta, f.t, f.join_step, f.leave_step)
+        tr = self._physics(f.state, f.setpoint, actions, f.active, sp_l, eta, f.t, f.join_step, f.leave_step, f.dyn)
         change, changed = self.install(tr)
         next_obs, reward = self._outcome(f.leader_state, f.leader_command, f.follower_state, change.acted)
         return self.result(next_obs, reward, change, changed)

@@ -25,7 +25,7 @@ import torch
 from torch import Tensor
 
 from fwflock.compiling import compile_static
-from fwflock.config import ConfigError, ScenarioConfig, SimConfig
+from fwflock.config import DYNAMICS_FIELDS, ConfigError, ScenarioConfig, SimConfig
 from fwflock.sim.kinematics import (
     PHI,
     PSI,
@@ -165,6 +165,9 @@ class Flock:
         self.join_step = torch.full((b, n), NEVER, dtype=torch.long, device=self.device)
         self.leave_step = torch.full((b, n), NEVER, dtype=torch.long, device=self.device)
         self.active = torch.zeros(b, n, dtype=torch.bool, device=self.device)
+        self.dyn = self._nominal_dynamics() if self.scenario_cfg.dynamics_randomization else None
+        """``[B, 1, 4]`` each flock's model parameters for this episode (tau_roll, tau_speed,
+        tau_speed_down, turn_rate_factor) under ``dynamics_randomization``; None: SimConfig's."""
 
     # --- views -------------------------------------------------------------------------------
     @property
@@ -262,6 +265,29 @@ class Flock:
         self.active = self._membership()
         self.leader.reset(self, mask)
         self._next_command(mask)
+        if self.dyn is not None:
+            self.dyn = torch.where(mask[:, None, None], self._draw_dynamics(), self.dyn)
+
+    def _nominal_dynamics(self) -> Tensor:
+        c = self.sim_cfg
+        down = c.tau_speed if c.tau_speed_down is None else c.tau_speed_down
+        row = [c.tau_roll, c.tau_speed, down, c.turn_rate_factor]
+        return torch.tensor(row, device=self.device, dtype=self.dtype).expand(self.batch_size, 1, 4).clone()
+
+    def _draw_dynamics(self) -> Tensor:
+        """``[B, 1, 4]`` model parameters drawn uniformly from ``dynamics_randomization``, one set
+        per flock (its UAVs share it); fields not listed keep SimConfig's. A randomized tau_speed
+        also sets the slowing-down lag unless that is drawn or set too."""
+        dyn = self._nominal_dynamics()
+        ranges = self.scenario_cfg.dynamics_randomization
+        u = torch.rand(self.batch_size, len(ranges), generator=self.generator, device=self.device, dtype=self.dtype)
+        col = {name: i for i, name in enumerate(DYNAMICS_FIELDS)}
+        names = [name for name, _, _ in ranges]
+        for j, (name, lo, hi) in enumerate(ranges):
+            dyn[:, 0, col[name]] = lo + (hi - lo) * u[:, j]
+        if "tau_speed" in names and "tau_speed_down" not in names and self.sim_cfg.tau_speed_down is None:
+            dyn[:, 0, 2] = dyn[:, 0, 1]
+        return dyn
 
     def _next_command(self, mask: Tensor | None = None) -> None:
         """Set :attr:`leader_command` for the flocks in ``mask`` (None: all), per ``leader_setpoint_obs``.
@@ -303,7 +329,14 @@ class Flock:
         return actions
 
     def _advance_impl(
-        self, state: Tensor, setpoint: Tensor, actions: Tensor, active: Tensor, sp_leader: Tensor, eta: Tensor
+        self,
+        state: Tensor,
+        setpoint: Tensor,
+        actions: Tensor,
+        active: Tensor,
+        sp_leader: Tensor,
+        eta: Tensor,
+        dyn: Tensor | None = None,
     ) -> tuple[Tensor, Tensor]:
         """Eqs. (4)-(5) for the followers, then eq. (1) for every UAV. Pure: no randomness, no state."""
         act = active[..., None]
@@ -311,7 +344,7 @@ class Flock:
         a = torch.maximum(torch.minimum(a, self.action_high), -self.action_high)  # into the action box
         sp_f = torch.where(act, action_to_setpoint(state[:, 1:], a, self.sim_cfg), setpoint[:, 1:])  # [B, N, 2]
         sp = batch_fastest(torch.cat((sp_leader[:, None], sp_f), dim=1))  # [B, 1+N, 2]
-        return self.kinematics.step(state, sp, eta), sp
+        return self.kinematics.step(state, sp, eta, dyn), sp
 
     def draw(self) -> tuple[Tensor, Tensor]:
         """The coming decision step's leader setpoints ``[B, 2]`` and its noise eta.
@@ -356,7 +389,7 @@ class Flock:
         """
         actions = self.check_actions(actions)
         sp_l, eta = self.draw()
-        state, setpoint = self._advance(self.state, self.setpoint, actions, self.active, sp_l, eta)
+        state, setpoint = self._advance(self.state, self.setpoint, actions, self.active, sp_l, eta, self.dyn)
         t = self.t + 1
         active = membership(t, self.join_step, self.leave_step)
         return self.commit(state, setpoint, t, active, bool((active & ~self.active).any()))

@@ -72,7 +72,9 @@ class FixedWingKinematics:
 
     ``dx/dt = v cos(psi) + eta_x``, ``dy/dt = v sin(psi) + eta_y``,
     ``dpsi/dt = -(g / v) tan(phi) + eta_psi``, ``dphi/dt = f_phi(phi, phi_d)``,
-    ``dv/dt = f_v(v, v_d)``.
+    ``dv/dt = f_v(v, v_d)``. Options of ours beside the paper's form (off by default):
+    ``SimConfig.turn_rate_factor`` k scales the turn rate, and ``tau_speed_down`` gives f_v its own
+    lag when slowing down.
 
     f_v is a first-order lag with time constant tau_v. f_phi is a first-order lag with tau_phi, or,
     with ``roll_model='second_order'``, ``d2phi/dt2 = w^2 (phi_d - phi) - 2 zeta w dphi/dt``. The
@@ -102,13 +104,16 @@ class FixedWingKinematics:
         c_next = 1.0 - z / 6 * (1.0 + 2 * c2 + 2 * c3 + c4)  # = 1 - z + z^2/2 - z^3/6 + z^4/24
         return c2, c3, c4, c_next
 
-    def step(self, state: Tensor, setpoint: Tensor, eta: Tensor) -> Tensor:
+    def step(self, state: Tensor, setpoint: Tensor, eta: Tensor, dyn: Tensor | None = None) -> Tensor:
         """Advance one decision step.
 
         Args:
             state: ``[..., 6]`` states.
             setpoint: ``[..., 2]`` (phi_d, v_d), held over the step.
             eta: ``[..., 3]`` disturbances (eta_x, eta_y, eta_psi), held over the step.
+            dyn: optional ``[..., 4]`` (broadcastable to the UAVs) per-UAV model parameters
+                (tau_roll, tau_speed, tau_speed_down, turn_rate_factor) in place of the config's
+                (``ScenarioConfig.dynamics_randomization``).
 
         Returns:
             ``[..., 6]`` new states, headings wrapped to [-pi, pi), stored batch-fastest (see
@@ -119,8 +124,19 @@ class FixedWingKinematics:
         x, y, psi, phi, v, p = state.unbind(-1)
         phi_d, v_d = setpoint.unbind(-1)
         eta_x, eta_y, eta_psi = eta.unbind(-1)
-        cv = self._lag_stages(h / cfg.tau_speed)
-        cr = self._lag_stages(h / cfg.tau_roll)
+        if dyn is None:
+            tau_down = cfg.tau_speed if cfg.tau_speed_down is None else cfg.tau_speed_down
+            # f_v slows down with its own lag when tau_speed_down is set; the lag's exact solution
+            # never crosses v_d, so the side is fixed for the whole step.
+            tau_v = cfg.tau_speed if tau_down == cfg.tau_speed else torch.where(v > v_d, tau_down, cfg.tau_speed)
+            cv = self._lag_stages(h / tau_v)
+            cr = self._lag_stages(h / cfg.tau_roll)
+            turn = -cfg.g * cfg.turn_rate_factor  # -k g of eq. (1) row 3 (k = 1: the paper's)
+        else:
+            tau_roll, tau_up, tau_down, k = dyn.unbind(-1)
+            cv = self._lag_stages(h / torch.where(v > v_d, tau_down, tau_up))
+            cr = self._lag_stages(h / tau_roll)
+            turn = -cfg.g * k
         # A fixed loop over sub-steps, not over UAVs: every op is batched over [...].
         for _ in range(cfg.substeps):
             ev = v - v_d  # f_v: dv/dt = (v_d - v) / tau_v, eq. (1) row 5
@@ -136,7 +152,10 @@ class FixedWingKinematics:
             for s, w in enumerate((1.0, 2.0, 2.0, 1.0)):  # the four RK4 stages
                 kx = torch.addcmul(eta_x, vs[s], torch.cos(psi_s))  # eq. (1) row 1: v cos(psi) + eta_x
                 ky = torch.addcmul(eta_y, vs[s], torch.sin(psi_s))  # eq. (1) row 2: v sin(psi) + eta_y
-                kpsi = torch.addcdiv(eta_psi, torch.tan(phis[s]), vs[s], value=-cfg.g)  # row 3: -(g/v) tan(phi) + eta
+                if dyn is None:  # row 3: -k (g/v) tan(phi) + eta_psi
+                    kpsi = torch.addcdiv(eta_psi, torch.tan(phis[s]), vs[s], value=turn)
+                else:
+                    kpsi = torch.addcdiv(eta_psi, turn * torch.tan(phis[s]), vs[s])
                 if acc_x is None:
                     acc_x, acc_y, acc_psi = kx, ky, kpsi
                 else:

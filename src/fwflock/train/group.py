@@ -143,7 +143,7 @@ class Group:
             a, tr, finite = act_and_fly(
                 self.learner.flat_a.flat,
                 (obs.s_e, obs.s_o, obs.s_o_mask, noise, self._sigma_t, self.high),
-                (f.state, f.setpoint, f.active, sp_l, eta, f.t, f.join_step, f.leave_step),
+                (f.state, f.setpoint, f.active, sp_l, eta, f.t, f.join_step, f.leave_step, f.dyn),
             )
             if not bool(finite):
                 bad = int((~torch.isfinite(a).all(-1) & f.active).any(-1).nonzero()[0])
@@ -168,10 +168,10 @@ class Group:
 
         def act_and_fly(theta_a, acting, env):
             s_e, s_o, mask, noise, sigma, high = acting
-            state, setpoint, active, sp_l, eta, t, join_step, leave_step = env
+            state, setpoint, active, sp_l, eta, t, join_step, leave_step, dyn = env
             a = explore(theta_a, s_e, s_o, mask, noise, sigma, high)  # [P, N, 2]
             finite = (torch.isfinite(a).all(-1) | ~active).all()  # inactive slots are ignored, as in check_actions
-            tr = physics(state, setpoint, a.to(dtype), active, sp_l, eta, t, join_step, leave_step)
+            tr = physics(state, setpoint, a.to(dtype), active, sp_l, eta, t, join_step, leave_step, dyn)
             return a, tr, finite
 
         def store(transition, after, replay, stats):
