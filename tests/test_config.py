@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import pytest
@@ -75,3 +76,34 @@ def test_non_finite_actions_rejected():
         env.step(a)
     with pytest.raises(ValueError, match="shape"):
         env.step(torch.zeros(2, 4, 2))
+
+
+@pytest.mark.parametrize(
+    "value",
+    [
+        "x9",
+        [("g", 1.0, 2.0)],
+        [("tau_roll", 0.6, 0.5)],
+        [("tau_roll", math.nan, 0.6)],
+        [("turn_rate_factor", 0.2, 1.0)],
+        [("tau_roll", 0.5, 0.6), ("tau_roll", 0.5, 0.6)],
+    ],
+)
+def test_bad_dynamics_randomization_names_the_field(value):
+    with pytest.raises(ConfigError, match="dynamics_randomization"):
+        ScenarioConfig(dynamics_randomization=value)
+
+
+def test_dynamics_randomization_round_trips_through_json():
+    import json
+
+    from fwflock.config import X8_DYNAMICS, scenario_config_from_json
+
+    sc = ScenarioConfig(dynamics_randomization="x8")
+    assert sc.dynamics_randomization == X8_DYNAMICS
+    back = scenario_config_from_json(json.loads(json.dumps(dataclasses.asdict(sc))))
+    assert back == sc
+    with pytest.raises(ConfigError, match="turn_rate_factor"):
+        SimConfig(turn_rate_factor=2.0)
+    with pytest.raises(ConfigError, match="tau_speed_down"):
+        SimConfig(tau_speed_down=0.0)
