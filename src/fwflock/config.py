@@ -121,6 +121,11 @@ class SimConfig:
     step just ended, which after the roll lag settles carry almost nothing beyond phi_l and v_l.
     Policy files saved before this field existed were trained with ``flown`` and load with it."""
 
+    @property
+    def tau_slowing(self) -> float:
+        """The time constant of f_v while slowing down: ``tau_speed_down``, or ``tau_speed``."""
+        return self.tau_speed if self.tau_speed_down is None else self.tau_speed_down
+
     def __post_init__(self) -> None:
         c = "SimConfig"
         for name in ("g", "dt", "tau_roll", "roll_omega", "roll_zeta", "tau_speed", "roll_bound"):
@@ -526,7 +531,7 @@ class LinkConfig:
     intent: bool = True
     """Each follower's packet also carries the setpoints it chose to fly from its send time (as the
     leader's carries its own, eq. 2), and dead reckoning flies those instead of holding roll and
-    airspeed. On by default: behind the shield it leaves a quarter of the collision-steps that
+    airspeed. On by default: behind the shield it leaves an eighth of the collision-steps that
     held setpoints do (docs/safety.md); off, packets carry states only."""
 
     @property

@@ -270,8 +270,7 @@ class Flock:
 
     def _nominal_dynamics(self) -> Tensor:
         c = self.sim_cfg
-        down = c.tau_speed if c.tau_speed_down is None else c.tau_speed_down
-        row = [c.tau_roll, c.tau_speed, down, c.turn_rate_factor]
+        row = [c.tau_roll, c.tau_speed, c.tau_slowing, c.turn_rate_factor]
         return torch.tensor(row, device=self.device, dtype=self.dtype).expand(self.batch_size, 1, 4).clone()
 
     def _draw_dynamics(self) -> Tensor:

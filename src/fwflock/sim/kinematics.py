@@ -125,10 +125,10 @@ class FixedWingKinematics:
         phi_d, v_d = setpoint.unbind(-1)
         eta_x, eta_y, eta_psi = eta.unbind(-1)
         if dyn is None:
-            tau_down = cfg.tau_speed if cfg.tau_speed_down is None else cfg.tau_speed_down
             # f_v slows down with its own lag when tau_speed_down is set; the lag's exact solution
             # never crosses v_d, so the side is fixed for the whole step.
-            tau_v = cfg.tau_speed if tau_down == cfg.tau_speed else torch.where(v > v_d, tau_down, cfg.tau_speed)
+            down = cfg.tau_slowing
+            tau_v = cfg.tau_speed if down == cfg.tau_speed else torch.where(v > v_d, down, cfg.tau_speed)
             cv = self._lag_stages(h / tau_v)
             cr = self._lag_stages(h / cfg.tau_roll)
             turn = -cfg.g * cfg.turn_rate_factor  # -k g of eq. (1) row 3 (k = 1: the paper's)
