@@ -272,6 +272,10 @@ def _add_links(p: argparse.ArgumentParser) -> None:
     p.add_argument("--loss", type=float, default=0.0, help="radio packet loss probability [0, 1)")
     p.add_argument("--position-noise", type=float, default=0.0, help="noise on received positions, s.d. [m]")
     p.add_argument("--no-dead-reckoning", action="store_true", help="use received states as they are")
+    _add_intent(p)
+
+
+def _add_intent(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--intent", action=argparse.BooleanOptionalAction, default=True,
         help="packets carry the setpoints each follower chose (default: on)",
@@ -826,10 +830,7 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--steps", type=int, default=180, help="steps per episode")
     rb.add_argument("--seed", type=int, default=60000, help="seed of the flocks and the packets (shared by every cell)")
     _add_shield(rb, switch=False)  # the grid flies every cell with and without the shield
-    rb.add_argument(
-        "--intent", action=argparse.BooleanOptionalAction, default=True,
-        help="packets carry the setpoints each follower chose (default: on)",
-    )  # fmt: skip
+    _add_intent(rb)
     rb.add_argument("--workers", type=int, default=2, help="local worker processes")
     rb.add_argument("--ray", metavar="ADDRESS", help="run the cells on Ray ('local' starts one here)")
     rb.add_argument("--no-progress", action="store_true", help="no progress bar")
