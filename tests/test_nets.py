@@ -163,6 +163,28 @@ def test_sa_weights_sum_to_one_over_present_followers():
     assert bool((w[~mask] == 0).all())
 
 
+def test_sa_equals_the_attention_on_the_concatenation_alone_and_stacked():
+    """The split first attention layer is Chen et al.'s mlp_att([e_j, mean_k e_k]), also for populations."""
+    from fwflock.nets import Population
+    from fwflock.nets.base import masked_softmax
+
+    def literal(emb, s_o, mask):
+        x = s_o.masked_fill(~mask[..., None], 0)
+        e = emb.mlp1(x)
+        g = masked_mean(e, mask)[..., None, :].expand_as(e)
+        w = masked_softmax(emb.attention(torch.cat((e, g), -1)).squeeze(-1), mask)
+        return (w[..., None] * emb.mlp2(e)).sum(-2)
+
+    s_o, mask = _batch(b=5, j=7)
+    embs = [_emb("sa") for _ in range(3)]
+    with torch.no_grad():
+        torch.testing.assert_close(embs[0](s_o, mask), literal(embs[0], s_o, mask))
+        pop = Population(embs)
+        stacked = pop(s_o.expand(3, *s_o.shape), mask.expand(3, *mask.shape))
+        for i, emb in enumerate(embs):
+            torch.testing.assert_close(stacked[i], literal(emb, s_o, mask))
+
+
 def test_a_new_embedding_plugs_in_from_one_place():
     @register_embedding("test_meanpool")
     class MeanPool(Embedding):

@@ -60,13 +60,18 @@ class Dense(nn.Linear):
     """
 
     def forward(self, x: Tensor) -> Tensor:
-        w = self.weight
-        if w.dim() == 2:
-            return torch.nn.functional.linear(x, w, self.bias)
-        p = w.shape[0]
-        flat = x.reshape(p, -1, x.shape[-1])  # [P, M, in]
-        y = torch.baddbmm(self.bias.unsqueeze(1), flat, w.transpose(1, 2))  # [P, M, out]
-        return y.reshape(*x.shape[:-1], w.shape[1])
+        return dense(x, self.weight, self.bias)
+
+
+def dense(x: Tensor, w: Tensor, b: Tensor | None) -> Tensor:
+    """``x @ w.T + b`` for a plain ``w [out, in]`` or stacked ``w [P, out, in]`` (see :class:`Dense`)."""
+    if w.dim() == 2:
+        return torch.nn.functional.linear(x, w, b)
+    p = w.shape[0]
+    flat = x.reshape(p, -1, x.shape[-1])  # [P, M, in]
+    wt = w.transpose(1, 2)
+    y = torch.bmm(flat, wt) if b is None else torch.baddbmm(b.unsqueeze(1), flat, wt)  # [P, M, out]
+    return y.reshape(*x.shape[:-1], w.shape[1])
 
 
 def activation(name: str) -> nn.Module:

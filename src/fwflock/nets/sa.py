@@ -7,11 +7,10 @@ softmax(alpha)-weighted sum of the ``h_j`` over the followers present.
 
 from __future__ import annotations
 
-import torch
 from torch import Tensor
 
 from fwflock.config import NetConfig
-from fwflock.nets.base import Embedding, masked_mean, masked_softmax, mlp, register_embedding
+from fwflock.nets.base import Embedding, dense, masked_mean, masked_softmax, mlp, register_embedding
 
 
 @register_embedding("sa")
@@ -29,7 +28,11 @@ class SocialAttention(Embedding):
         x = s_o.masked_fill(~mask.unsqueeze(-1), 0.0)
         e = self.mlp1(x)  # [B, J, 100]
         h = self.mlp2(e)  # [B, J, 50]
-        g = masked_mean(e, mask).unsqueeze(-2).expand_as(e)  # [B, J, 100]: mean over the crowd
-        scores = self.attention(torch.cat((e, g), dim=-1)).squeeze(-1)  # [B, J]
+        g = masked_mean(e, mask)  # [B, 100]: mean over the crowd
+        # The first attention layer on [e_j, g] is W_e e_j + (W_g g + b): the crowd's half is the
+        # same for every j, so it is computed once per sample rather than J times.
+        first, c = self.attention[0], e.shape[-1]
+        a = dense(e, first.weight[..., :c], None) + dense(g, first.weight[..., c:], first.bias).unsqueeze(-2)
+        scores = self.attention[1:](a).squeeze(-1)  # [B, J]
         w = masked_softmax(scores, mask)  # [B, J]
         return (w.unsqueeze(-1) * h).sum(-2)  # [B, 50]
