@@ -3,7 +3,10 @@
 Every variant flies the same flocks (one seed), the same policy and the same packets, so the
 differences are the shield's. Each row: collision-steps (follower-steps closer than the collision
 distance to another follower), the collision rate, the reward (eq. 9), the shield's share of
-follower-steps, and the mean rho. The first row is the policy without the shield.
+follower-steps, and the mean rho. The first row is the policy without the shield. With ``--events``
+the report also lists, for each shielded variant, every pair that came closer than the collision
+distance: when, how far apart it was when it chose the step's actions, whom the shield overrode,
+and how old each one's last received state of the other was.
 
 Usage::
 
@@ -23,7 +26,7 @@ import torch
 from tqdm import tqdm
 
 from fwflock.config import ConfigError, LinkConfig, ShieldConfig
-from fwflock.eval.evaluate import evaluate_policy
+from fwflock.eval.evaluate import CollisionEvent, evaluate_policy
 from fwflock.eval.policy import load_policy
 
 VARIANTS: list[tuple[str, dict | None]] = [
@@ -46,13 +49,17 @@ def run(
     seed: int,
     links: LinkConfig,
     pick: list[int] | None = None,
+    events: bool = False,
 ) -> list[dict]:
     pol = load_policy(checkpoint)
     rows = []
     chosen = [VARIANTS[k] for k in pick] if pick else VARIANTS
     for name, over in tqdm(chosen, desc="variants"):
         shield = None if over is None else ShieldConfig(**over)
-        r = evaluate_policy(pol.actor, n, episodes, 180, seed, pol.sim, pol.reward, shield=shield, links=links)
+        found: list[CollisionEvent] | None = [] if events and shield is not None else None
+        r = evaluate_policy(
+            pol.actor, n, episodes, 180, seed, pol.sim, pol.reward, shield=shield, links=links, events=found
+        )
         rate = float(r.collision_rate.mean())
         rows.append(
             {
@@ -63,6 +70,7 @@ def run(
                 "reward": float(r.reward.mean()),
                 "shield_rate": float(r.shield_rate.mean()),
                 "mean_rho": float(r.mean_rho.mean()),
+                **({} if found is None else {"events": [e._asdict() for e in found]}),
             }
         )
     return rows
@@ -76,6 +84,22 @@ def table(rows: list[dict], head: str) -> str:
             f"| {r['variant']} | {r['collision_steps']} | {r['collision_rate']:.4f} | {r['reward']:.2f} | "
             f"{r['shield_rate']:.4f} | {r['mean_rho']:.1f} |"
         )
+    listed = [r for r in rows if "events" in r]
+    if listed:
+        out += ["", "Collisions behind the shield (flock, step, followers):", ""]
+        out += [
+            "| variant | flock | step | pair | distance [m] | at the decision [m] | overridden "
+            "| age of the 2nd at the 1st / the 1st at the 2nd [steps] |"
+        ]
+        out.append("|---|---|---|---|---|---|---|---|")
+        for r in listed:
+            for e in r["events"]:
+                who = ", ".join(str(k) for k, o in zip(e["pair"], e["shielded"]) if o) or "neither"
+                ages = "-" if e["age"] is None else f"{e['age'][0]} / {e['age'][1]}"
+                out.append(
+                    f"| {r['variant']} | {e['flock']} | {e['step']} | {e['pair'][0]}-{e['pair'][1]} | "
+                    f"{e['distance']:.2f} | {e['before']:.2f} | {who} | {ages} |"
+                )
     return "\n".join(out) + "\n"
 
 
@@ -92,6 +116,10 @@ def main(argv: list[str] | None = None) -> int:
         help="packets carry the sender's chosen setpoints (LinkConfig; default: on)",
     )  # fmt: skip
     p.add_argument("--pick", type=int, nargs="+", help="only these variants (0-based rows of the table)")
+    p.add_argument(
+        "--events", action="store_true",
+        help="also list every pair closer than the collision distance behind each shielded variant",
+    )  # fmt: skip
     p.add_argument("--out", help="write the table here (and the rows as JSON beside it)")
     args = p.parse_args(argv)
     try:
@@ -101,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         torch.set_num_threads(1)
         if args.pick and not all(0 <= k < len(VARIANTS) for k in args.pick):
             raise ConfigError(f"--pick must be rows 0..{len(VARIANTS) - 1} (got {args.pick})")
-        rows = run(args.checkpoint, args.followers, args.episodes, args.seed, links, args.pick)
+        rows = run(args.checkpoint, args.followers, args.episodes, args.seed, links, args.pick, args.events)
     except ConfigError as e:
         print(f"shield_variants: error: {e}", file=sys.stderr)
         return 2

@@ -216,6 +216,29 @@ def test_the_shield_brings_a_close_squad_to_no_collisions_at_small_cost():
     assert float(safe.reward.mean()) > float(free.reward.mean()) * 1.05  # rewards are negative: within 5 %
 
 
+def test_collision_events_are_the_pair_collisions_counted():
+    from collections import Counter
+
+    from fwflock.eval.policy import load_policy
+
+    pol = load_policy("semp")
+    n, steps = 12, 60
+    kw = dict(episodes=20, steps=steps, seed=77, sim=pol.sim, scenario=ScenarioConfig(init_radius_min=20))
+    found = []
+    res = evaluate_policy(pol.actor, n, links=LinkConfig(delay=1, loss=0.1), events=found, **kw)
+    assert found, "this close squad collides without the shield"
+    per_flock = Counter(e.flock for e in found)
+    pairs = steps * n * (n - 1) // 2
+    for b in range(20):
+        assert per_flock[b] == round(float(res.pair_collision_rate[b]) * pairs / 100)
+    for e in found:
+        assert e.distance < 2.0 and 0 <= e.pair[0] < e.pair[1] < n and 0 <= e.step < steps
+        assert e.shielded == (False, False) and e.age is not None and min(e.age) >= 1  # delay 1: never fresher
+    perfect = []
+    evaluate_policy(pol.actor, n, shield=ShieldConfig(), events=perfect, **kw)
+    assert all(e.age is None for e in perfect)
+
+
 @pytest.mark.parametrize(
     ("args", "needle"),
     [

@@ -48,6 +48,26 @@ class EvalResult(NamedTuple):
     """Fraction of follower-steps whose action the separation shield replaced (0 without one)."""
 
 
+class CollisionEvent(NamedTuple):
+    """A pair of followers closer than the collision distance after a step
+    (``evaluate_policy(events=...)``)."""
+
+    step: int
+    """The step (0-based) at whose end the pair was this close."""
+    flock: int
+    pair: tuple[int, int]
+    """The two follower slots, the lower first."""
+    distance: float
+    """Their distance after the step [m]."""
+    before: float
+    """Their distance when they chose the step's actions [m]."""
+    shielded: tuple[bool, bool]
+    """Whether the separation shield replaced each one's action in that step."""
+    age: tuple[int, int] | None
+    """Link ages when they chose: of the second's state at the first, and of the first's at the
+    second [steps]; None on perfect links."""
+
+
 METRICS = ("reward", "collision_rate", "pair_collision_rate", "mean_rho", "annulus_fraction", "shield_rate")
 
 
@@ -87,6 +107,7 @@ def evaluate_policy(
     leader: str | None = None,
     shield: ShieldConfig | None = None,
     links: LinkConfig | None = None,
+    events: list[CollisionEvent] | None = None,
 ) -> EvalResult:
     """Fly ``episodes`` flocks of ``n_followers`` for ``steps`` steps with deterministic actions.
 
@@ -97,6 +118,8 @@ def evaluate_policy(
     ``shield`` puts the separation shield (:mod:`fwflock.safety.shield`) between the policy and the
     followers; ``links`` builds each follower's observation from what its radio links delivered
     (:mod:`fwflock.safety.links`, seeded with ``seed``), while rewards and metrics use the truth.
+    ``events``: a list to which every pair-step closer than the collision distance is appended as a
+    :class:`CollisionEvent`, to see where the collisions behind the counts come from.
     """
     act = as_controller(policy)
     reward = reward or RewardConfig()
@@ -118,11 +141,14 @@ def evaluate_policy(
     rho_sum, inside = torch.zeros(episodes, dtype=f64), torch.zeros(episodes, dtype=f64)
     shielded = torch.zeros(episodes, dtype=f64)
     with torch.no_grad():
-        for _ in range(steps):
+        for t in range(steps):
             a = act(obs)
+            over = torch.zeros_like(obs.ego_mask)
             if guard is not None:
                 a, over = guard(obs, a, None if radio is None else radio.others_age())
                 shielded += over.to(f64).sum(1)
+            before = env.flock.state[:, 1:, :2].clone() if events is not None else None
+            age = radio.age.clone() if events is not None and radio is not None else None
             res = env.step(a)
             acted = res.acted.to(f64)
             total += (res.reward.total.to(f64) * acted).sum(1)
@@ -134,6 +160,9 @@ def evaluate_policy(
             c, p = close_pairs(env.flock.state[:, 1:, :2], res.acted, reward.collision_distance)
             close += c
             pairs += p
+            if events is not None and bool(c.any()):
+                pos = env.flock.state[:, 1:, :2]
+                events += _events(t, before, pos, res.acted, reward.collision_distance, over, age)
             obs = res.obs if radio is None else radio.observe(env.flock)
     return EvalResult(
         reward=total / count.clamp(min=1),
@@ -143,6 +172,26 @@ def evaluate_policy(
         annulus_fraction=inside / count.clamp(min=1),
         shield_rate=shielded / count.clamp(min=1),
     )
+
+
+def _events(
+    t: int, before: Tensor, pos: Tensor, active: Tensor, distance: float, over: Tensor, age: Tensor | None
+) -> list[CollisionEvent]:
+    """The :class:`CollisionEvent` of step ``t``: positions ``[E, N, 2]`` at the decision and after;
+    ``age [E, N, 1+N]`` as in :attr:`fwflock.safety.links.Links.age` (slot 0 the leader)."""
+    d, d0 = torch.cdist(pos, pos), torch.cdist(before, before)
+    n = pos.shape[1]
+    upper = torch.ones(n, n, dtype=torch.bool, device=pos.device).triu(1)
+    hit = active[:, :, None] & active[:, None, :] & upper & (d < distance)
+    out = []
+    for b, i, j in hit.nonzero().tolist():
+        ages = None if age is None else (int(age[b, i, 1 + j]), int(age[b, j, 1 + i]))
+        out.append(
+            CollisionEvent(
+                t, b, (i, j), float(d[b, i, j]), float(d0[b, i, j]), (bool(over[b, i]), bool(over[b, j])), ages
+            )
+        )
+    return out
 
 
 def summarize(result: EvalResult) -> dict[str, float]:

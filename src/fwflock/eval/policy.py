@@ -299,7 +299,7 @@ def write_model_card(folder: str | Path = SHIPPED) -> Path:
         )
     lines += [
         "",
-        "Training settings are the preset named (`paper`: Sec. IV-A and Table I; see the README) with the",
+        "Training settings are the preset named (`paper`: Sec. IV-A and Table I; see docs/training.md) with the",
         "changes listed; the full settings are in each file's `info.train` metadata. The s_6^e, s_9^e",
         "column is the leader setpoints the policy was trained to see (`SimConfig.leader_setpoint_obs`):",
         "`coming` (the paper's: the setpoints about to be flown) or `flown` (those of the step just ended);",
