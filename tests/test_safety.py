@@ -124,6 +124,7 @@ def _fly(cfg, steps=8, seed=0):
     env.reset()
     links = Links(cfg, seed=seed)
     links.reset(env.flock)
+    links.observe(env.flock)  # the first decision, at the reset, as every caller does
     truth, got, ages = [env.flock.state.clone()], [], []
     for _ in range(steps):
         env.step(torch.zeros(2, 4, 2))
@@ -145,6 +146,7 @@ def test_sent_intent_makes_dead_reckoning_exact_without_disturbances():
         env.reset()
         links = Links(LinkConfig(delay=1, intent=intent), seed=0)
         links.reset(env.flock)
+        links.deliver(env.flock)  # the first decision, at the reset
         worst = 0.0
         for _ in range(6):
             a = (torch.rand(2, 4, 2, generator=gen) * 2 - 1) * torch.tensor([sim.max_roll_action, sim.max_speed_action])
@@ -159,8 +161,37 @@ def test_sent_intent_makes_dead_reckoning_exact_without_disturbances():
     assert errs[True] < 1e-3 < 0.1 < errs[False]
 
 
+def test_the_first_view_is_the_pre_flight_exchange_and_a_lost_first_packet_has_no_intent():
+    """At the reset every follower sees the squad as it is (not a delay's flight ahead of it). If the
+    first packet sent in flight is lost, the held exchange carries no intent: the shield has to
+    guess that step, and dead reckoning flies the held roll and airspeed."""
+    env = FlockEnv(3, SIM, ScenarioConfig(min_followers=5, max_followers=5), seed=2)
+    env.reset()
+    links = Links(LinkConfig(delay=1, loss=0.5), seed=4)
+    links.reset(env.flock)
+    first = links.observe(env.flock)
+    ref = env.observe()
+    torch.testing.assert_close(first.s_o, ref.s_o)
+    torch.testing.assert_close(first.s_e, ref.s_e)
+    assert (links.others_age() == 0).all()
+    env.step(torch.zeros(3, 5, 2))
+    links.observe(env.flock)
+    age = links.age[:, :, 1:]
+    assert set(age.unique().tolist()) == {1}  # sent at the reset or at step 0: one step old either way
+    n = 5
+    held = ~links.intent_known[:, :, 1:]  # lost: the pre-flight exchange is still what it holds
+    assert held.any() and (~held).any()
+    rows = torch.arange(n)[:, None].expand(n, n - 1)
+    from fwflock.mdp.observation import others_index
+
+    held_o = held[:, rows, others_index(n)]
+    assert (links.others_age()[held_o] == 1).all() and (links.others_age()[~held_o] == 0).all()
+
+
 def test_a_delayed_link_delivers_the_state_sent_delay_steps_before():
     truth, got, ages = _fly(LinkConfig(delay=2, dead_reckoning=False))
+    assert all(torch.equal(got[0][:, i], truth[0]) for i in range(4))  # the pre-flight exchange ...
+    assert (ages[0] == 1).all()  # ... one step old at step 1, not the link's 2
     for t in range(2, 8):  # got[t - 1] is what arrived at step t
         for i in range(4):
             assert torch.equal(got[t - 1][:, i], truth[t - 2])  # every sender, to every receiver
@@ -194,6 +225,8 @@ def test_dead_reckoning_carries_a_delayed_state_to_the_present():
     raw, dr = Links(LinkConfig(delay=1, dead_reckoning=False)), Links(LinkConfig(delay=1))
     raw.reset(env.flock)
     dr.reset(env.flock)
+    raw.deliver(env.flock)
+    dr.deliver(env.flock)
     errs = []
     for _ in range(8):
         env.step(torch.zeros(2, 4, 2))

@@ -11,7 +11,10 @@ Packets carry their send time. With ``LinkConfig.dead_reckoning`` (the default) 
 each received state forward by its age under eq. (1) without disturbance, the sender holding its
 roll and airspeed (the leader: its broadcast setpoints). With ``LinkConfig.intent`` a follower's
 packet also carries the setpoints it chose when it left, and dead reckoning flies those instead.
-:attr:`Links.age` is each link's age in steps, which the shield turns into extra margin.
+:attr:`Links.age` is each link's age in steps, which the shield turns into extra margin. Before
+take-off (:meth:`Links.reset`) the squad exchanges states once; until a link's first packet arrives
+(``delay`` steps), or while later ones are lost, the receiver holds that exchange, as old as the
+time since the reset and with no intent in it.
 
 A follower knows its own state exactly. A follower that joins introduces itself: its first packet
 to each receiver arrives at once, and a new follower receives everyone's current broadcast. The
@@ -47,6 +50,9 @@ class Links:
         self.recv_sp: Tensor | None = None  # [B, N, 2]: the leader's setpoints as received
         self.member: Tensor | None = None  # [B, N]: who was in the squad at the last step
         self.age: Tensor | None = None  # [B, N, 1+N]: steps since each received value was measured
+        self.intent_known: Tensor | None = None  # [B, N, 1+N]: its packet carries the sender's intent
+        self.sent_at: Tensor | None = None  # [B, N, 1+N]: the step each held value was sent (0: the reset)
+        self.clock = 0
 
     @staticmethod
     def _broadcast(flock: Flock) -> tuple[Tensor, Tensor, Tensor]:
@@ -57,16 +63,23 @@ class Links:
         return torch.cat((state, state[..., [3, 4]]), -1), flock.leader_command.clone(), flock.active.clone()
 
     def reset(self, flock: Flock) -> None:
-        """Start every link from the current truth (the squad exchanged states before take-off)."""
+        """Start every link from the current truth (the squad exchanged states before take-off).
+
+        The first :meth:`observe` (or :meth:`deliver`) is at the same time, and each later one a
+        decision step after the one before: the pre-flight exchange is as old as the time since
+        the reset, never the link's full delay before it."""
         truth = self._broadcast(flock)
         self.history.clear()
         for _ in range(self.cfg.delay + 1):
-            self.history.append(tuple(t.clone() for t in truth))
+            self.history.append((*(t.clone() for t in truth), 0, False))  # sent at the reset, no intent
+        self.clock = 0  # decision steps since the reset, at the next delivery
         b, n = flock.active.shape
         self.recv = truth[0][:, None].expand(b, n, -1, -1).clone()
         self.recv_sp = truth[1][:, None].expand(b, n, -1).clone()
         self.member = truth[2].clone()
-        self.age = torch.zeros(b, n, 1 + n, dtype=torch.long)
+        self.sent_at = torch.zeros(b, n, 1 + n, dtype=torch.long)  # all heard in the pre-flight exchange
+        self.age = torch.zeros_like(self.sent_at)
+        self.intent_known = torch.zeros(b, n, 1 + n, dtype=torch.bool)  # the held packet carries a sent intent
         self.kinematics = FixedWingKinematics(flock.sim_cfg)
 
     def observe(self, flock: Flock) -> Observation:
@@ -93,35 +106,39 @@ class Links:
         if self.recv is None:
             self.reset(flock)
         cfg = self.cfg
-        if cfg.intent:  # the setpoints chosen when the last packet left are flown now: it carries them
+        if cfg.intent and self.history[-1][4]:  # the setpoints chosen when it left are flown now: it carries them
             self.history[-1][0][:, 1:, 6:] = self._setpoints(flock)
         truth, sp, active = self._broadcast(flock)
-        self.history.append((truth, sp, active))
-        sent, sent_sp, sent_active = self.history[0]  # what left `delay` steps ago
+        self.history.append((truth, sp, active, self.clock, cfg.intent))
+        sent, sent_sp, sent_active, sent_at, with_intent = self.history[0]  # left `delay` steps ago, or at the reset
         b, n = active.shape
         value = sent.clone()
         fresh = active & ~sent_active  # joined since that packet left: it introduces itself now
         value[:, 1:][fresh] = truth[:, 1:][fresh]
-        pkt = value[:, None].expand(b, n, -1, -1).clone()  # [B, N, 1+N, 6]
+        pkt = value[:, None].expand(b, n, -1, -1).clone()  # [B, N, 1+N, 8]
+        new_member = active & ~self.member  # a receiver that just joined hears everyone's broadcast now
+        pkt = torch.where(new_member[:, :, None, None], truth[:, None], pkt)
+        pkt_sp = torch.where(new_member[..., None], sp[:, None], sent_sp[:, None])  # [B, N, 2]
         if cfg.position_noise > 0:
             noise = torch.randn(b, n, 1 + n, 2, generator=self.generator, dtype=pkt.dtype) * cfg.position_noise
             pkt[..., :2] += noise
         lost = torch.rand(b, n, 1 + n, generator=self.generator) < cfg.loss if cfg.loss > 0 else None
-        new_member = active & ~self.member  # a receiver that just joined hears everyone at once
-        age_pkt = torch.full_like(self.age, cfg.delay)
-        age_pkt[:, :, 1:][fresh[:, None, :].expand(b, n, n)] = 0
-        age_pkt[new_member] = 0
+        now = torch.zeros_like(self.sent_at, dtype=torch.bool)  # [B, N, 1+N]: measured at this step
+        now[:, :, 1:] = fresh[:, None, :]
+        now |= new_member[..., None]
+        sent_at_pkt = torch.where(now, self.clock, sent_at)
+        intent_pkt = ~now & with_intent  # one that introduced itself, or was heard at once: no intent yet
         if lost is not None:
-            lost &= ~new_member[..., None]
-            lost[:, :, 1:] &= ~fresh[:, None, :]
+            lost &= ~now
             self.recv = torch.where(lost[..., None], self.recv, pkt)
-            self.recv_sp = torch.where(lost[..., 0, None], self.recv_sp, sent_sp[:, None])
-            self.age = torch.where(lost, self.age + 1, age_pkt)
+            self.recv_sp = torch.where(lost[..., 0, None], self.recv_sp, pkt_sp)
+            self.sent_at = torch.where(lost, self.sent_at, sent_at_pkt)
+            self.intent_known = torch.where(lost, self.intent_known, intent_pkt)
         else:
-            self.recv = pkt
-            self.recv_sp = sent_sp[:, None].expand(b, n, 2).clone()
-            self.age = age_pkt
+            self.recv, self.recv_sp, self.sent_at, self.intent_known = pkt, pkt_sp, sent_at_pkt, intent_pkt
+        self.age = self.clock - self.sent_at
         self.member = active.clone()
+        self.clock += 1
         self._own = truth[:, 1:, :6]
         self._view = self._reckon() if cfg.dead_reckoning else self.recv[..., :6]
 
@@ -161,8 +178,11 @@ class Links:
         the receiver has to guess: the age of its state, less the step its sent intent covers."""
         n = self.age.shape[1]
         rows = torch.arange(n)[:, None].expand(n, n - 1)
-        age = self.age[:, :, 1:][:, rows, others_index(n)]
-        return (age - 1).clamp(min=0) if self.cfg.intent and self.cfg.dead_reckoning else age
+        pick = (slice(None), rows, others_index(n))
+        age = self.age[:, :, 1:][pick]
+        if not self.cfg.dead_reckoning:
+            return age
+        return torch.where(self.intent_known[:, :, 1:][pick], (age - 1).clamp(min=0), age)
 
 
 __all__ = ["Links"]
