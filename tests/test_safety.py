@@ -10,7 +10,7 @@ from fwflock.cli import main
 from fwflock.config import ConfigError, LinkConfig, ScenarioConfig, ShieldConfig, SimConfig
 from fwflock.eval.evaluate import evaluate_policy
 from fwflock.mdp.env import FlockEnv
-from fwflock.mdp.observation import Observation, observe_received
+from fwflock.mdp.observation import Observation, observe_received, others_index
 from fwflock.safety.links import Links
 from fwflock.safety.shield import Shield
 
@@ -182,8 +182,6 @@ def test_the_first_view_is_the_pre_flight_exchange_and_a_lost_first_packet_has_n
     held = ~links.intent_known[:, :, 1:]  # lost: the pre-flight exchange is still what it holds
     assert held.any() and (~held).any()
     rows = torch.arange(n)[:, None].expand(n, n - 1)
-    from fwflock.mdp.observation import others_index
-
     held_o = held[:, rows, others_index(n)]
     assert (links.others_age()[held_o] == 1).all() and (links.others_age()[~held_o] == 0).all()
 

@@ -143,7 +143,7 @@ def evaluate_policy(
     with torch.no_grad():
         for t in range(steps):
             a = act(obs)
-            over = torch.zeros_like(obs.ego_mask)
+            over = None
             if guard is not None:
                 a, over = guard(obs, a, None if radio is None else radio.others_age())
                 shielded += over.to(f64).sum(1)
@@ -175,10 +175,13 @@ def evaluate_policy(
 
 
 def _events(
-    t: int, before: Tensor, pos: Tensor, active: Tensor, distance: float, over: Tensor, age: Tensor | None
+    t: int, before: Tensor, pos: Tensor, active: Tensor, distance: float, over: Tensor | None, age: Tensor | None
 ) -> list[CollisionEvent]:
     """The :class:`CollisionEvent` of step ``t``: positions ``[E, N, 2]`` at the decision and after;
-    ``age [E, N, 1+N]`` as in :attr:`fwflock.safety.links.Links.age` (slot 0 the leader)."""
+    ``over [E, N]`` whom the shield overrode (None: no shield); ``age [E, N, 1+N]`` as in
+    :attr:`fwflock.safety.links.Links.age` (slot 0 the leader)."""
+    if over is None:
+        over = torch.zeros_like(active)
     d, d0 = torch.cdist(pos, pos), torch.cdist(before, before)
     n = pos.shape[1]
     upper = torch.ones(n, n, dtype=torch.bool, device=pos.device).triu(1)
