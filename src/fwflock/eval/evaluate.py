@@ -79,11 +79,16 @@ def close_pairs(pos: Tensor, active: Tensor, distance: float) -> tuple[Tensor, T
         active: ``[E, N]`` bool.
         distance: the collision distance [m].
     """
-    d = torch.cdist(pos, pos)  # [E, N, N]
+    d, pair = _pairs(pos, active)
+    return (pair & (d < distance)).sum((1, 2)), pair.sum((1, 2))
+
+
+def _pairs(pos: Tensor, active: Tensor) -> tuple[Tensor, Tensor]:
+    """``[E, N, N]`` distances between followers ``pos [E, N, 2]``, and which entries are pairs of
+    active followers (each pair once, the lower slot first)."""
     n = pos.shape[1]
     upper = torch.ones(n, n, dtype=torch.bool, device=pos.device).triu(1)
-    pair = active[:, :, None] & active[:, None, :] & upper
-    return (pair & (d < distance)).sum((1, 2)), pair.sum((1, 2))
+    return torch.cdist(pos, pos), active[:, :, None] & active[:, None, :] & upper
 
 
 def as_controller(policy: nn.Module | Controller | None) -> Controller:
@@ -182,10 +187,9 @@ def _events(
     :attr:`fwflock.safety.links.Links.age` (slot 0 the leader)."""
     if over is None:
         over = torch.zeros_like(active)
-    d, d0 = torch.cdist(pos, pos), torch.cdist(before, before)
-    n = pos.shape[1]
-    upper = torch.ones(n, n, dtype=torch.bool, device=pos.device).triu(1)
-    hit = active[:, :, None] & active[:, None, :] & upper & (d < distance)
+    d, pair = _pairs(pos, active)
+    d0 = torch.cdist(before, before)
+    hit = pair & (d < distance)
     out = []
     for b, i, j in hit.nonzero().tolist():
         ages = None if age is None else (int(age[b, i, 1 + j]), int(age[b, j, 1 + i]))
