@@ -189,3 +189,15 @@ def test_highfi_cli_on_good_input(tmp_path, capsys):
     assert main(["highfi-check", "--out", str(chk)]) == 0
     checks = json.loads((chk / "checks.json").read_text())
     assert {"trim", "steps", "turns"} <= set(checks) and (chk / "step_responses.png").exists()
+
+
+def test_a_batch_flies_through_the_links_it_is_given(tmp_path):
+    """``--batch`` with ``--delay/--loss`` flies each flight as the single-flight command does."""
+    links = ["--delay", "1", "--loss", "0.5", "--followers", "2", "--duration", "6", "--seed", "3"]
+    assert main(["highfi", "--checkpoint", "rule", *links, "--out", str(tmp_path / "one")]) == 0
+    one = json.loads((tmp_path / "one" / "summary.json").read_text())
+    args = ["highfi", "--checkpoint", "rule", "--batch", *links, "--seeds", "3", "--winds", "0", "--workers", "1"]
+    assert main([*args, "--no-progress", "--out", str(tmp_path / "batch")]) == 0
+    (flight,) = json.loads((tmp_path / "batch" / "batch.json").read_text())["flights"]
+    assert flight["links"]["delay"] == 1 and flight["links"]["loss"] == 0.5
+    assert flight["reward"] == one["reward"] and flight["min_distance"] == one["min_distance"]

@@ -531,6 +531,8 @@ def _cmd_highfi(args: argparse.Namespace) -> int:
             print,
             args.turbulence,
             shield,
+            _link_config(args),
+            progress=not args.no_progress,
         )
         print(f"batch: {Path(args.out) / 'batch.md'}")
         return 0
@@ -808,6 +810,7 @@ def build_parser() -> argparse.ArgumentParser:
     hf.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds for --batch")
     hf.add_argument("--winds", type=float, nargs="+", default=[0.0, 3.0, 6.0], help="wind speeds for --batch")
     hf.add_argument("--workers", type=int, default=2, help="worker processes for --batch")
+    hf.add_argument("--no-progress", action="store_true", help="no progress bar over the --batch flights")
     hf.set_defaults(func=_cmd_highfi)
     hc = sub.add_parser("highfi-check", help="X8 trim, autopilot step responses, turn rate against eq. (1)")
     hc.add_argument("--out", default="runs/highfi-check", help="output folder")

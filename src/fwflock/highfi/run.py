@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -74,10 +74,14 @@ def run_batch(
     turbulences: list[str] | None = None,
     shield: ShieldConfig | None = None,
     links: LinkConfig | None = None,
+    progress: bool = False,
 ) -> Path:
     """Every (turbulence, wind speed, seed) flight, then the summary's mean and spread per
-    (turbulence, wind speed). ``turbulences`` defaults to ``[cfg.turbulence]``."""
+    (turbulence, wind speed). ``turbulences`` defaults to ``[cfg.turbulence]``; ``progress``
+    shows a bar over the flights."""
     import multiprocessing as mp
+
+    from tqdm import tqdm
 
     out = Path(out)
     turbulences = turbulences or [cfg.turbulence]
@@ -95,8 +99,14 @@ def run_batch(
         for w in winds
         for s in seeds
     ]
-    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-        results = list(pool.map(_batch_job, specs))
+    with (
+        ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool,
+        tqdm(total=len(specs), desc="flights", unit="flight", disable=not progress) as bar,
+    ):
+        futures = [pool.submit(_batch_job, sp) for sp in specs]
+        for _ in as_completed(futures):
+            bar.update()
+        results = [f.result() for f in futures]  # in the order of the specs
     keys = ("reward", "mean_rho", "fraction_in_annulus", "min_distance", "collisions", "real_time_factor")
     if shield is not None:
         keys = (*keys, "shield_rate")
