@@ -286,8 +286,11 @@ def test_compare_prints_every_policy_side_by_side(tmp_path, capsys):
         ]
     )
     assert code == 0
-    text = capsys.readouterr().out
-    assert "| leader | n | rule | semp |" in text and "| orbit | 3 |" in text
+    out = capsys.readouterr()
+    assert "| leader | n | rule | semp |" in out.out and "| orbit | 3 |" in out.out
+    assert "4/4" in out.err  # the progress bar, over 2 policies x 2 leaders x 1 n, on stderr
+    quiet = ["compare", "--checkpoint", "rule", "--leader", "orbit", "--followers", "3", "--episodes", "1"]
+    assert main([*quiet, "--steps", "2", "--no-progress"]) == 0 and capsys.readouterr().err == ""
 
 
 def test_output_paths_that_cannot_be_written_exit_2(capsys):

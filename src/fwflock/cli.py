@@ -205,6 +205,13 @@ def _policy_source(args: argparse.Namespace):
     return ctrl, sim, reward, f"{args.controller} controller"
 
 
+def _cells_bar(total: int, off: bool):
+    """A progress bar over (policy, leader, n) cells, on stderr so that the tables on stdout stay clean."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="cell", disable=off, dynamic_ncols=True)
+
+
 def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     from fwflock.eval.evaluate import evaluate_table, format_table
@@ -212,9 +219,10 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     leaders, path = _evaluation_args(args)
     ctrl, sim, reward, what = _policy_source(args)
     shield, links = _shield_config(args), _link_config(args)
-    rows = evaluate_table(
-        ctrl, args.followers, args.episodes, args.steps, args.seed, sim, reward, leaders, shield, links
-    )
+    with _cells_bar(len(leaders) * len(args.followers), args.no_progress) as bar:
+        rows = evaluate_table(
+            ctrl, args.followers, args.episodes, args.steps, args.seed, sim, reward, leaders, shield, links, bar.update
+        )
     extras = (", shielded" if shield else "") + ("" if links.perfect else f", links {_describe(links)}")
     print(f"# {what}{extras}; seed {args.seed}; deterministic actions; mean ± std over episodes")
     print(format_table(rows))
@@ -374,11 +382,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             pol = load_policy(name)
             sources[name] = (as_controller(pol.actor), pol.sim, pol.reward)
     results = {}
-    for name, (ctrl, sim, reward) in sources.items():
-        print(f"evaluating {name} ...", file=sys.stderr)
-        results[name] = evaluate_table(
-            ctrl, args.followers, args.episodes, args.steps, args.seed, sim, reward, leaders, shield, links
-        )
+    with _cells_bar(len(sources) * len(leaders) * len(args.followers), args.no_progress) as bar:
+        for name, (ctrl, sim, reward) in sources.items():
+            bar.set_description(name)
+            results[name] = evaluate_table(
+                ctrl, args.followers, args.episodes, args.steps, args.seed, sim, reward, leaders, shield, links,
+                bar.update,
+            )  # fmt: skip
     extras = (", shielded" if shield else "") + ("" if links.perfect else f", links {_describe(links)}")
     print(
         f"# {args.episodes} flocks per (leader, n), {args.steps} steps, seed {args.seed}{extras}; deterministic "
@@ -739,6 +749,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--json", help="write the results here")
     _add_shield(ev, links=True)
     ev.add_argument("--threads", type=int, default=1, help="torch threads")
+    ev.add_argument("--no-progress", action="store_true", help="no progress bar")
     ev.set_defaults(func=_cmd_evaluate)
     cp = sub.add_parser(
         "compare", help="the rule controller and policies side by side behind each leader (default: suite)"
@@ -754,6 +765,7 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--json", help="write every metric here")
     _add_shield(cp, links=True)
     cp.add_argument("--threads", type=int, default=1, help="torch threads")
+    cp.add_argument("--no-progress", action="store_true", help="no progress bar")
     cp.set_defaults(func=_cmd_compare)
     sq = sub.add_parser("squad", help="the dynamic-squad test (Fig. 5): 4 followers, 4 more join at step 100")
     _add_source(sq)

@@ -19,6 +19,7 @@ leader suite.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import NamedTuple
 
 import torch
@@ -222,8 +223,10 @@ def evaluate_table(
     leaders: tuple[str, ...] = ("random",),
     shield: ShieldConfig | None = None,
     links: LinkConfig | None = None,
+    on_cell: Callable[[], object] | None = None,
 ) -> list[dict[str, float | int | str]]:
-    """:func:`evaluate_policy` for each leader and each n: the ``results`` rows of ``fwflock evaluate``."""
+    """:func:`evaluate_policy` for each leader and each n: the ``results`` rows of ``fwflock evaluate``.
+    ``on_cell`` is called after each (leader, n), for a progress bar."""
     rows = []
     for name in leaders:
         for n in followers:
@@ -231,6 +234,8 @@ def evaluate_table(
                 policy, n, episodes, steps, seed, sim, reward, leader=name, shield=shield, links=links
             )
             rows.append({"leader": name, "followers": n, "episodes": episodes, "steps": steps, **summarize(res)})
+            if on_cell is not None:
+                on_cell()
     return rows
 
 
