@@ -35,7 +35,7 @@ def test_shipped_policy_beats_any_constant_action_and_rarely_collides(name, best
     pol = load_policy(name)
     res = evaluate_policy(pol.actor, N, FLOCKS, STEPS, SEED, pol.sim, pol.reward)
     reward, coll = float(res.reward.mean()), float(res.collision_rate.mean())
-    # Today's files: -10 (CNNMP) to -18 (SA, LSTM) per follower-step, against about -256 for the best
+    # Today's files: -8.6 (LSTM) to -12.6 (SA) per follower-step, against about -256 for the best
     # constant action and -785 for a = 0; collision rates 0-0.01 %.
     assert reward > best_constant + 150 and reward > -35, f"{name}: {reward:.1f} (best constant {best_constant:.1f})"
     assert coll < 0.1, f"{name}: collision rate {coll:.3f} %"
