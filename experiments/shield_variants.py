@@ -50,6 +50,7 @@ def run(
     links: LinkConfig,
     pick: list[int] | None = None,
     events: bool = False,
+    leader: str = "random",
 ) -> list[dict]:
     pol = load_policy(checkpoint)
     rows = []
@@ -58,8 +59,9 @@ def run(
         shield = None if over is None else ShieldConfig(**over)
         found: list[CollisionEvent] | None = [] if events and shield is not None else None
         r = evaluate_policy(
-            pol.actor, n, episodes, 180, seed, pol.sim, pol.reward, shield=shield, links=links, events=found
-        )
+            pol.actor, n, episodes, 180, seed, pol.sim, pol.reward, leader=leader, shield=shield, links=links,
+            events=found,
+        )  # fmt: skip
         rate = float(r.collision_rate.mean())
         rows.append(
             {
@@ -111,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--delay", type=int, default=1)
     p.add_argument("--loss", type=float, default=0.1)
+    p.add_argument("--leader", default="random", help="the leader (a name of the suite, or random)")
     p.add_argument(
         "--intent", action=argparse.BooleanOptionalAction, default=True,
         help="packets carry the sender's chosen setpoints (LinkConfig; default: on)",
@@ -129,12 +132,15 @@ def main(argv: list[str] | None = None) -> int:
         torch.set_num_threads(1)
         if args.pick and not all(0 <= k < len(VARIANTS) for k in args.pick):
             raise ConfigError(f"--pick must be rows 0..{len(VARIANTS) - 1} (got {args.pick})")
-        rows = run(args.checkpoint, args.followers, args.episodes, args.seed, links, args.pick, args.events)
+        rows = run(
+            args.checkpoint, args.followers, args.episodes, args.seed, links, args.pick, args.events, args.leader
+        )
     except ConfigError as e:
         print(f"shield_variants: error: {e}", file=sys.stderr)
         return 2
     head = (
         f"# {args.checkpoint}, n = {args.followers}, {args.episodes} flocks x 180 steps, seed {args.seed}, "
+        f"leader {args.leader}, "
         f"links: delay {args.delay} step(s), loss {args.loss:g}, dead reckoning"
         + (" on sent intents" if args.intent else " on held roll and airspeed")
     )
