@@ -87,7 +87,9 @@ def table(rows: list[dict], head: str) -> str:
             f"{r['shield_rate']:.4f} | {r['mean_rho']:.1f} |"
         )
     listed = [r for r in rows if "events" in r]
-    if listed:
+    if listed and not any(r["events"] for r in listed):
+        out += ["", "No pair came closer than the collision distance behind the shield."]
+    elif listed:
         out += ["", "Collisions behind the shield (flock, step, followers):", ""]
         out += [
             "| variant | flock | step | pair | distance [m] | at the decision [m] | overridden "
