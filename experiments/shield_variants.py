@@ -29,16 +29,21 @@ from fwflock.config import ConfigError, LinkConfig, ShieldConfig
 from fwflock.eval.evaluate import CollisionEvent, evaluate_policy
 from fwflock.eval.policy import load_policy
 
+OFF = {"react": "off"}
+"""Each of the first variants changes one setting of ``react off`` (the others' coming action held)."""
+
 VARIANTS: list[tuple[str, dict | None]] = [
     ("no shield", None),
-    ("default", {}),
-    ("stale_margin 0", {"stale_margin": 0.0}),
-    ("stale_margin 4 m", {"stale_margin": 4.0}),
-    ("margin 12 m", {"margin": 12.0}),
-    ("horizon 6 s", {"horizon": 6.0}),
-    ("stale_levels 3 (the others' setpoint changes)", {"stale_levels": 3}),
-    ("manoeuvre right", {"manoeuvre": "right"}),
-    ("manoeuvre right, stale_margin 0", {"manoeuvre": "right", "stale_margin": 0.0}),
+    ("react off", OFF),
+    ("stale_margin 0", {**OFF, "stale_margin": 0.0}),
+    ("stale_margin 4 m", {**OFF, "stale_margin": 4.0}),
+    ("margin 12 m", {**OFF, "margin": 12.0}),
+    ("horizon 6 s", {**OFF, "horizon": 6.0}),
+    ("stale_levels 3 (the others' setpoint changes)", {**OFF, "stale_levels": 3}),
+    ("manoeuvre right", {**OFF, "manoeuvre": "right"}),
+    ("manoeuvre right, stale_margin 0", {**OFF, "manoeuvre": "right", "stale_margin": 0.0}),
+    ("react fallback (the default: the others' coming action, in the manoeuvre)", {"react": "fallback"}),
+    ("react always (also in the decision to take over)", {"react": "always"}),
 ]
 
 

@@ -36,3 +36,30 @@ def test_learning_curves_reuses_rows_flown_on_the_same_flocks_only(tmp_path, mon
         assert list(csv.DictReader(fh)) == first and not flown  # every snapshot reused, rows unchanged
     assert lc.main([*args, "--reuse", "--seed", "5"]) == 0
     assert len(flown) == 2  # other flocks: flown again
+
+
+def test_pair_bounds_order_the_joint_optimum_above_both_guarantees(capsys):
+    import torch
+
+    from fwflock.config import SimConfig
+
+    pb = _script("pair_bounds")
+    sim = SimConfig()
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(3):
+        s_i, s_j = torch.zeros(6), torch.zeros(6)
+        s_j[:2] = torch.rand(2, generator=gen) * 60 - 30
+        s_i[2], s_j[2] = (torch.rand(2, generator=gen) * 6.28).unbind()
+        s_i[4], s_j[4] = 12 + 6 * torch.rand(2, generator=gen)
+        r = pb.bounds(sim, s_i, s_j, plan=2, steps=4)
+        for k in (1, 2):  # a max-min plan keeps its guarantee against any reply, the other's max-min included
+            both = r[f"both_maxmin_{k}"]
+            assert r[f"joint_{k}"] + 1e-9 >= both >= max(r[f"guarantee_i_{k}"], r[f"guarantee_j_{k}"]) - 1e-9
+        assert r["joint_2"] >= r["joint_1"] - 1e-9  # two-action plans include the one-action ones
+    # Head-on, 200 m apart at 15 m/s each: holding, they are 200 - 30 t apart, 80 m after 4 steps; slowing
+    # down together (a joint plan) keeps them further apart.
+    s_i, s_j = torch.tensor([0.0, 0, 0, 0, 15, 0]), torch.tensor([200.0, 0, 3.141592653589793, 0, 15, 0])
+    r = pb.bounds(sim, s_i, s_j, plan=1, steps=4)
+    assert r["distance"] == 200.0 and abs(r["closing_speed"] - 30.0) < 1e-4 and r["joint_1"] > 80.0
+    assert pb.main(["--followers", "3", "--episodes", "2", "--flock", "2", "--pair", "0", "1"]) == 2
+    assert "--flock" in capsys.readouterr().err

@@ -78,16 +78,50 @@ def test_stale_states_widen_the_prediction_and_the_right_rule_turns_both_right()
     base = float(hold.closest_approach(head_on, a, fresh))
     assert float(hold.closest_approach(head_on, a, old)) == pytest.approx(base - 2.0, abs=1e-4)
     assert float(wide.closest_approach(head_on, a, old)) < base - 2.0 - 1.0
-    # Head-on from 120 m, the policy drifting left: `nearest` turns left (the least change), `right`
-    # turns right (+a_r: psi falls under eq. 1), which the other, deciding alone, does too.
-    ahead, drift = _pair((120.0, 0.0, math.pi, 0.0, 15.0)), torch.tensor([[[-0.05, 0.0]]])
-    assert float(Shield(SIM)(ahead, drift)[0][0, 0, 0]) == pytest.approx(-SIM.max_roll_action)
-    out, over = Shield(SIM, ShieldConfig(manoeuvre="right"))(ahead, drift)
+    # Head-on from 120 m, the policy drifting left, the other holding (react off): `nearest` turns
+    # left (the least change), `right` turns right (+a_r: psi falls under eq. 1), which the other,
+    # deciding alone, does too.
+    ahead, drift, off = _pair((120.0, 0.0, math.pi, 0.0, 15.0)), torch.tensor([[[-0.05, 0.0]]]), "off"
+    assert float(Shield(SIM, ShieldConfig(react=off))(ahead, drift)[0][0, 0, 0]) == pytest.approx(-SIM.max_roll_action)
+    out, over = Shield(SIM, ShieldConfig(manoeuvre="right", react=off))(ahead, drift)
     assert bool(over[0, 0]) and float(out[0, 0, 0]) == pytest.approx(SIM.max_roll_action)
     with pytest.raises(ConfigError, match=r"ShieldConfig\.manoeuvre"):
         ShieldConfig(manoeuvre="left")
     with pytest.raises(ConfigError, match=r"ShieldConfig\.stale_levels"):
         ShieldConfig(stale_levels=0)
+
+
+def test_react_doubts_the_others_coming_action_and_its_manoeuvre_is_the_best_worst_case():
+    a = torch.zeros(1, 1, 1, 2)
+    fresh, old = torch.zeros(1, 1, 1), torch.ones(1, 1, 1)
+    react = Shield(SIM, ShieldConfig(react="fallback"))
+    step_old = Shield(SIM, ShieldConfig(stale_levels=3, stale_margin=0.0))
+    for other in [(60.0, 8.0, math.pi, 0.0, 15.0), (40.0, -40.0, math.pi / 2, 0.1, 13.0), (0.0, 25.0, 0.3, 0.0, 16.0)]:
+        obs = _pair(other)
+        # The coming action is one step of doubt: the same hypotheses as a step-old state (no margin).
+        got = float(react.closest_approach(obs, a, fresh, react=True))
+        assert got == pytest.approx(float(step_old.closest_approach(obs, a, old)), abs=1e-5)
+        # Holding is one of the hypotheses, so doubting never predicts more room.
+        assert got <= float(react.closest_approach(obs, a, fresh)) + 1e-6
+    # Crossing from 30 m: no candidate keeps 8 m whatever the other does. The manoeuvre flown has the
+    # widest separation against the other's worst reply (7.8 m); without react the one chosen against
+    # the other holding, which its worst reply brings to 7.2 m.
+    close, zero = _pair((30.0, -10.0, 2.0, 0.0, 15.0)), torch.zeros(1, 1, 2)
+    out, over = react(close, zero)
+    cands = torch.cat((torch.zeros(1, 2), react.grid))
+    worst = react.closest_approach(close, cands.view(1, 1, -1, 2), react=True)[0, 0]
+    assert bool(over[0, 0]) and float(worst.max()) < 8.0
+    flown = react.closest_approach(close, out.view(1, 1, 1, 2), react=True)[0, 0, 0]
+    assert float(flown) == pytest.approx(float(worst.max()))
+    held = Shield(SIM, ShieldConfig(react="off"))(close, zero)[0]
+    assert float(react.closest_approach(close, held.view(1, 1, 1, 2), react=True)) < float(flown) - 0.3
+    # Side by side 15 m apart: holding, they stay 15 m apart; the other may turn in (4.5 m), which
+    # only `always` acts on before it happens.
+    beside = _pair((0.0, 15.0, 0.0, 0.0, 15.0))
+    takes_over = [bool(Shield(SIM, ShieldConfig(react=r))(beside, zero)[1][0, 0]) for r in ("off", "fallback", "always")]
+    assert takes_over == [False, False, True]
+    with pytest.raises(ConfigError, match=r"ShieldConfig\.react"):
+        ShieldConfig(react="sometimes")
 
 
 def test_shielded_actions_stay_in_the_box_for_random_squads():

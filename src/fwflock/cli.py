@@ -258,7 +258,7 @@ def _evaluation_args(args: argparse.Namespace) -> tuple[tuple[str, ...], Path | 
 
 
 def _add_shield(p: argparse.ArgumentParser, links: bool = False, switch: bool = True) -> None:
-    from fwflock.config import MANOEUVRES, ShieldConfig
+    from fwflock.config import MANOEUVRES, REACTS, ShieldConfig
 
     d = ShieldConfig()
     if switch:
@@ -271,6 +271,10 @@ def _add_shield(p: argparse.ArgumentParser, links: bool = False, switch: bool = 
     p.add_argument(
         "--shield-manoeuvre", choices=MANOEUVRES, default=d.manoeuvre, help="which safe candidate flies (ShieldConfig)"
     )
+    p.add_argument(
+        "--shield-react", choices=REACTS, default=d.react,
+        help="doubt the others' coming action: in the manoeuvre (fallback), also in taking over (always)",
+    )  # fmt: skip
     if links:
         _add_links(p)
 
@@ -299,6 +303,7 @@ def _shield_config(args: argparse.Namespace):
         horizon=args.shield_horizon,
         stale_margin=args.shield_stale_margin,
         manoeuvre=args.shield_manoeuvre,
+        react=args.shield_react,
     )
     return cfg if getattr(args, "shield", True) else None
 

@@ -452,6 +452,7 @@ class HighFiConfig:
         )
 
 
+REACTS = ("off", "fallback", "always")
 MANOEUVRES = ("nearest", "right")
 """The shield's choices among safe candidates (:attr:`ShieldConfig.manoeuvre`)."""
 
@@ -464,7 +465,8 @@ class ShieldConfig:
     follower over ``horizon`` seconds under eq. (1), the others holding their roll and airspeed.
     When the approach its policy's action leads to is under ``margin``, it flies the candidate
     action that the prediction keeps at least ``margin`` clear and is closest to the policy's, or,
-    when none is, the one with the widest predicted separation.
+    when none is, the one with the widest predicted separation; with ``react`` (the default) both
+    judged against every action the other may choose in the coming step.
     """
 
     margin: float = 8.0
@@ -490,6 +492,15 @@ class ShieldConfig:
     it with each of this many roll changes evenly over [-age a_r, age a_r] times as many airspeed
     changes over [-age a_v, age a_v], and keeps the closest (1: it holds, as with fresh states)."""
 
+    react: str = "fallback"
+    """Whether the prediction also doubts the others' coming action, which no link can carry (each
+    follower chooses it at the same moment): ``off`` they hold (or fly their sent intent); with
+    ``fallback`` or ``always`` each other follower also flies each of ``max(stale_levels, 3)`` x as
+    many roll and airspeed changes of up to one action more than its age allows, and the closest
+    counts, when the shield chooses its manoeuvre (``fallback``, the default) or also when it
+    decides whether to take over (``always``, which takes over far more often). The manoeuvre is
+    then the best against whatever the other does."""
+
     def __post_init__(self) -> None:
         c = "ShieldConfig"
         _check(
@@ -501,6 +512,7 @@ class ShieldConfig:
             c, "resolution", f"in (0, horizon = {self.horizon}] s", self.resolution,
         )  # fmt: skip
         _check(self.manoeuvre in MANOEUVRES, c, "manoeuvre", f"one of {', '.join(MANOEUVRES)}", self.manoeuvre)
+        _check(self.react in REACTS, c, "react", f"one of {', '.join(REACTS)}", self.react)
         for name in ("roll_levels", "speed_levels", "stale_levels"):
             v = getattr(self, name)
             _check(isinstance(v, int) and 1 <= v <= 9, c, name, "an integer in 1..9", v)

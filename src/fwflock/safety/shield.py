@@ -68,14 +68,17 @@ class Shield:
             out.append(state[..., :2])
         return torch.stack(out)
 
-    def closest_approach(self, obs: Observation, actions: Tensor, age: Tensor | None = None) -> Tensor:
+    def closest_approach(
+        self, obs: Observation, actions: Tensor, age: Tensor | None = None, react: bool = False
+    ) -> Tensor:
         """``[B, N, K]`` predicted closest approach [m] of each follower to any other follower for
         each of ``K`` candidate actions ``actions [B, N, K, 2]``; +inf with no other follower.
 
         ``age [B, N, J]``: steps since each other follower's state was measured. Each step of age
         takes ``stale_margin`` off that follower's distance, and widens its hypotheses: it flies
         each of ``stale_levels`` x ``stale_levels`` setpoint changes of up to ``age`` actions, and
-        the closest counts."""
+        the closest counts. ``react``: each other follower may also change its setpoints by up to
+        one action in the coming step (``ShieldConfig.react``), with at least 3 x 3 hypotheses."""
         sim, cfg, s_e, s_o = self.sim, self.cfg, obs.s_e, obs.s_o
         dt = s_e.dtype
         zero = torch.zeros_like(s_e[..., 0])
@@ -90,11 +93,15 @@ class Shield:
         ov_safe = torch.where(obs.s_o_mask, ov, torch.full_like(ov, sim.v_min))  # padded rows: finite
         others = stack_features((ox, oy, opsi, ophi, ov_safe, torch.zeros_like(ox)))[None]  # [1, B, N, J, 6]
         o_phi, o_v = ophi[None], ov_safe[None]
-        if age is not None and cfg.stale_levels > 1 and bool((age > 0).any()):
+        doubt = torch.zeros_like(ov) if age is None else age.to(dt)  # steps of the other's flight to guess
+        levels = cfg.stale_levels
+        if react:
+            doubt, levels = doubt + 1, max(levels, 3)
+        if levels > 1 and bool((doubt > 0).any()):
             a_r, a_v = action_bounds(sim)
-            unit = torch.linspace(-1.0, 1.0, cfg.stale_levels, dtype=dt)
-            hyp = torch.cartesian_prod(unit, unit)  # [H, 2]: roll and airspeed changes per step of age
-            steps = age.to(dt)[None]
+            unit = torch.linspace(-1.0, 1.0, levels, dtype=dt)
+            hyp = torch.cartesian_prod(unit, unit)  # [H, 2]: roll and airspeed changes per step of doubt
+            steps = doubt[None]
             o_phi = (o_phi + hyp[:, 0, None, None, None] * a_r * steps).clamp(-sim.roll_bound, sim.roll_bound)
             o_v = (o_v + hyp[:, 1, None, None, None] * a_v * steps).clamp(sim.v_min, sim.v_max)
             others = others.expand(hyp.shape[0], -1, -1, -1, -1)
@@ -114,7 +121,8 @@ class Shield:
         """
         m = self.cfg.margin
         act = obs.ego_mask & obs.s_o_mask.any(-1)
-        intervene = act & (self.closest_approach(obs, actions[:, :, None], age)[..., 0] < m)
+        react = self.cfg.react
+        intervene = act & (self.closest_approach(obs, actions[:, :, None], age, react == "always")[..., 0] < m)
         self.decisions += int(obs.ego_mask.sum())
         out = actions.clone()
         if intervene.any():  # the candidates, only for the followers that need them
@@ -124,7 +132,7 @@ class Shield:
             grid = self.grid.to(a.dtype)
             cands = torch.cat((a[:, None], grid.expand(a.shape[0], -1, -1)), dim=1)  # [M, 1+K, 2]
             sub_age = None if age is None else age[b, i][:, None]
-            sep = self.closest_approach(sub, cands[:, None], sub_age)[:, 0]  # [M, 1+K]
+            sep = self.closest_approach(sub, cands[:, None], sub_age, react != "off")[:, 0]  # [M, 1+K]
             change = ((cands - a[:, None]) / self.scale.to(a.dtype)).abs().sum(-1)
             if self.cfg.manoeuvre == "right":  # a safe right turn first (roll action +a_r: psi falls, eq. 1)
                 change = change + 100.0 * (cands[..., 0] < self.scale[0].to(a.dtype) - 1e-6)

@@ -1,0 +1,121 @@
+"""How close two followers must come, whatever they do: bounds for one pair of one flock.
+
+The pair's states are the flock's at the reset. From them, under eq. (1) without disturbance, each follower flies every
+plan of ``--plan`` actions from the shield's 3 x 3 grid over the action box (eqs. 4-5; -a_r, 0, +a_r
+with -a_v, 0, +a_v), then holds its last setpoints, for ``--steps`` decision steps; the distance is
+taken at the end of each step, where the evaluation counts collisions. The report gives:
+
+- the best joint plan: the widest closest approach any two plans reach together, an upper bound on
+  what any pair of controllers could do (coordinated and omniscient, disturbances aside);
+- each follower's guarantee: the widest closest approach it can keep against the other's worst plan
+  (max-min), with plans of ``--plan`` steps and of one step (the shield's: one action, then held);
+- where both fly their own max-min plan.
+
+Usage::
+
+    python experiments/pair_bounds.py --followers 20 --episodes 200 --seed 61000 --flock 108 --pair 6 9
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+
+import torch
+
+from fwflock.config import ConfigError, ScenarioConfig
+from fwflock.eval.policy import load_policy
+from fwflock.mdp.env import FlockEnv
+from fwflock.sim.kinematics import FixedWingKinematics, action_bounds
+
+
+def plans(sim, length: int, steps: int) -> torch.Tensor:
+    """``[9^length, steps, 2]``: every plan of ``length`` grid actions, then a = 0 (setpoints held)."""
+    a_r, a_v = action_bounds(sim)
+    grid = torch.cartesian_prod(torch.tensor([-a_r, 0.0, a_r]), torch.tensor([-a_v, 0.0, a_v])).double()
+    pick = torch.cartesian_prod(*[torch.arange(9)] * length).view(-1, length)
+    out = torch.zeros(pick.shape[0], steps, 2, dtype=torch.float64)
+    out[:, :length] = grid[pick]
+    return out
+
+
+def fly(sim, state: torch.Tensor, plan: torch.Tensor) -> torch.Tensor:
+    """Positions ``[P, steps, 2]`` at the end of each step of ``state [6]`` flying each plan."""
+    kin = FixedWingKinematics(sim)
+    st = state.double().expand(plan.shape[0], 6).clone()
+    eta = torch.zeros(plan.shape[0], 3, dtype=torch.float64)
+    out = []
+    for t in range(plan.shape[1]):
+        phi_d = (st[:, 3] + plan[:, t, 0]).clamp(-sim.roll_bound, sim.roll_bound)  # eq. (4)
+        v_d = (st[:, 4] + plan[:, t, 1]).clamp(sim.v_min, sim.v_max)  # eq. (5)
+        st = kin.step(st, torch.stack((phi_d, v_d), -1), eta)
+        out.append(st[:, :2].clone())
+    return torch.stack(out, 1)
+
+
+def bounds(sim, s_i: torch.Tensor, s_j: torch.Tensor, plan: int, steps: int) -> dict[str, float]:
+    """The report's numbers for followers ``s_i`` and ``s_j`` (states ``[6]``)."""
+    out: dict[str, float] = {"distance": float((s_i[:2] - s_j[:2]).norm())}
+    rel_v = s_j[4] * torch.stack((s_j[2].cos(), s_j[2].sin())) - s_i[4] * torch.stack((s_i[2].cos(), s_i[2].sin()))
+    rel_p = s_j[:2] - s_i[:2]
+    out["closing_speed"] = float(-(rel_v @ rel_p) / rel_p.norm())
+    for length in sorted({plan, 1}, reverse=True):
+        p = plans(sim, length, steps)
+        d = (fly(sim, s_i, p)[:, None] - fly(sim, s_j, p)[None]).norm(dim=-1).amin(-1)  # [P_i, P_j]
+        worst_i, worst_j = d.amin(1), d.amin(0)
+        out[f"joint_{length}"] = float(d.max())
+        out[f"guarantee_i_{length}"] = float(worst_i.max())
+        out[f"guarantee_j_{length}"] = float(worst_j.max())
+        out[f"both_maxmin_{length}"] = float(d[worst_i.argmax(), worst_j.argmax()])
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--checkpoint", default="semp", help="whose SimConfig flies the flock (default: semp)")
+    p.add_argument("--followers", type=int, default=20)
+    p.add_argument("--episodes", type=int, default=200, help="the batch the flock belongs to")
+    p.add_argument("--seed", type=int, default=61000)
+    p.add_argument("--leader", default="random")
+    p.add_argument("--flock", type=int, required=True)
+    p.add_argument("--pair", type=int, nargs=2, required=True, metavar=("I", "J"))
+    p.add_argument("--plan", type=int, default=2, help="actions per plan, 1..3 (then held)")
+    p.add_argument("--steps", type=int, default=6, help="decision steps flown")
+    args = p.parse_args(argv)
+    try:
+        if not 0 <= args.flock < args.episodes:
+            raise ConfigError(f"--flock must be in 0..{args.episodes - 1} (got {args.flock})")
+        if not all(0 <= k < args.followers for k in args.pair) or args.pair[0] == args.pair[1]:
+            raise ConfigError(f"--pair must be two different followers in 0..{args.followers - 1} (got {args.pair})")
+        if not 1 <= args.plan <= 3 or not args.plan <= args.steps <= 60:
+            raise ConfigError(f"--plan must be in 1..3 and --steps in plan..60 (got {args.plan}, {args.steps})")
+        pol = load_policy(args.checkpoint)
+        sc = dataclasses.replace(
+            ScenarioConfig(), min_followers=args.followers, max_followers=args.followers, leader=args.leader
+        )
+        env = FlockEnv(args.episodes, pol.sim, sc, pol.reward, seed=args.seed)
+    except ConfigError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    env.reset()
+    i, j = args.pair
+    state = env.flock.state[args.flock]
+    r = bounds(pol.sim, state[1 + i], state[1 + j], args.plan, args.steps)
+    print(
+        f"# flock {args.flock} of {args.episodes}, n = {args.followers}, seed {args.seed}, followers {i} and {j} at "
+        f"the reset: {r['distance']:.2f} m apart, closing at {r['closing_speed']:.1f} m/s; eq. (1) without "
+        f"disturbance, {args.steps} steps, distances at the end of each step\n"
+    )
+    print("| plans | best joint [m] | guarantee of " + f"{i} [m] | guarantee of {j} [m] | both fly their max-min [m] |")
+    print("|---|---|---|---|---|")
+    for length in sorted({args.plan, 1}, reverse=True):
+        print(
+            f"| {length} action(s), then held | {r[f'joint_{length}']:.2f} | {r[f'guarantee_i_{length}']:.2f} | "
+            f"{r[f'guarantee_j_{length}']:.2f} | {r[f'both_maxmin_{length}']:.2f} |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
