@@ -94,3 +94,14 @@ def test_output_files_that_cannot_be_written_exit_2(argv, flag, tmp_path, capsys
         assert main([*argv, flag, out]) == 2, case
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and flag in err[0], (case, err)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["evaluate", "--shield", "--shield-react", "sometimes"], ["compare", "--followers", "many"], ["nonsense"]],
+)
+def test_a_usage_mistake_is_one_line_with_exit_2(argv, capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    err = capsys.readouterr().err.strip()
+    assert stop.value.code == 2 and len(err.splitlines()) == 1 and "error:" in err

@@ -8,7 +8,7 @@ import dataclasses
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from fwflock.config import ConfigError, split_overrides
 
@@ -699,8 +699,15 @@ def _cmd_gcs(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser, with a usage mistake on one line and exit code 2 (``--help`` has the usage)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="fwflock", description=__doc__)
+    p = _Parser(prog="fwflock", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
     fly = sub.add_parser("fly", help="fly one simulated flock and write a trajectory plot")
     fly.add_argument("--followers", type=int, default=4, help="followers present from step 0")

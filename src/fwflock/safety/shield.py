@@ -20,9 +20,14 @@ With imperfect links (:mod:`fwflock.safety.links`) each other follower's state h
 of it takes ``stale_margin`` off that follower's predicted distance, and with ``stale_levels`` > 1
 the prediction also flies it with each of a grid of setpoint changes it may have made since.
 
+With ``ShieldConfig.react`` (default ``fallback``) the manoeuvre is chosen against the others'
+coming action too, which no link carries: each other follower also flies each of 3 x 3 setpoint
+changes of up to one action, the closest counts, and "keeps ``margin``" and "the widest predicted
+separation" are against the other's worst reply (``always``: the decision to take over as well).
+
 Geometrically: a follower about to pass another close turns and/or changes speed away, by the
 least change that restores the margin within the horizon. Both followers of a close pair decide
-alone; each assumes the other holds its roll and airspeed, and each turns away.
+alone; each decides to take over assuming the other holds its roll and airspeed, and each turns away.
 """
 
 from __future__ import annotations
