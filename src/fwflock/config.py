@@ -453,6 +453,7 @@ class HighFiConfig:
 
 
 REACTS = ("off", "fallback", "always")
+"""Where the shield doubts the others' coming action (:attr:`ShieldConfig.react`)."""
 MANOEUVRES = ("nearest", "right")
 """The shield's choices among safe candidates (:attr:`ShieldConfig.manoeuvre`)."""
 
