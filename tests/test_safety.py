@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from fwflock.cli import main
-from fwflock.config import ConfigError, LinkConfig, ScenarioConfig, ShieldConfig, SimConfig
+from fwflock.config import REACTS, ConfigError, LinkConfig, ScenarioConfig, ShieldConfig, SimConfig
 from fwflock.eval.evaluate import evaluate_policy
 from fwflock.mdp.env import FlockEnv
 from fwflock.mdp.observation import Observation, observe_received, others_index
@@ -118,7 +118,7 @@ def test_react_doubts_the_others_coming_action_and_its_manoeuvre_is_the_best_wor
     # Side by side 15 m apart: holding, they stay 15 m apart; the other may turn in (4.5 m), which
     # only `always` acts on before it happens.
     beside = _pair((0.0, 15.0, 0.0, 0.0, 15.0))
-    takes_over = [bool(Shield(SIM, ShieldConfig(react=r))(beside, zero)[1][0, 0]) for r in ("off", "fallback", "always")]
+    takes_over = [bool(Shield(SIM, ShieldConfig(react=r))(beside, zero)[1][0, 0]) for r in REACTS]
     assert takes_over == [False, False, True]
     with pytest.raises(ConfigError, match=r"ShieldConfig\.react"):
         ShieldConfig(react="sometimes")
