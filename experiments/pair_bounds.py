@@ -27,7 +27,7 @@ import torch
 from fwflock.config import ConfigError, ScenarioConfig
 from fwflock.eval.policy import load_policy
 from fwflock.mdp.env import FlockEnv
-from fwflock.sim.kinematics import FixedWingKinematics, action_bounds
+from fwflock.sim.kinematics import FixedWingKinematics, action_bounds, action_to_setpoint
 
 
 def plans(sim, length: int, steps: int) -> torch.Tensor:
@@ -47,9 +47,7 @@ def fly(sim, state: torch.Tensor, plan: torch.Tensor) -> torch.Tensor:
     eta = torch.zeros(plan.shape[0], 3, dtype=torch.float64)
     out = []
     for t in range(plan.shape[1]):
-        phi_d = (st[:, 3] + plan[:, t, 0]).clamp(-sim.roll_bound, sim.roll_bound)  # eq. (4)
-        v_d = (st[:, 4] + plan[:, t, 1]).clamp(sim.v_min, sim.v_max)  # eq. (5)
-        st = kin.step(st, torch.stack((phi_d, v_d), -1), eta)
+        st = kin.step(st, action_to_setpoint(st, plan[:, t], sim), eta)  # eqs. (4)-(5)
         out.append(st[:, :2].clone())
     return torch.stack(out, 1)
 
