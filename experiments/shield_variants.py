@@ -44,6 +44,7 @@ VARIANTS: list[tuple[str, dict | None]] = [
     ("manoeuvre right, stale_margin 0", {**OFF, "manoeuvre": "right", "stale_margin": 0.0}),
     ("react fallback (the default: the others' coming action, in the manoeuvre)", {"react": "fallback"}),
     ("react always (also in the decision to take over)", {"react": "always"}),
+    ("react tiered (else the widest worst case among those safe if the others hold)", {"react": "tiered"}),
 ]
 
 

@@ -119,9 +119,39 @@ def test_react_doubts_the_others_coming_action_and_its_manoeuvre_is_the_best_wor
     # only `always` acts on before it happens.
     beside = _pair((0.0, 15.0, 0.0, 0.0, 15.0))
     takes_over = [bool(Shield(SIM, ShieldConfig(react=r))(beside, zero)[1][0, 0]) for r in REACTS]
-    assert takes_over == [False, False, True]
+    assert takes_over == [False, False, False, True]
     with pytest.raises(ConfigError, match=r"ShieldConfig\.react"):
         ShieldConfig(react="sometimes")
+
+
+def test_tiered_prefers_a_manoeuvre_safe_if_the_others_hold_to_the_widest_worst_case():
+    zero = torch.zeros(1, 1, 2)
+    fallback, tiered = Shield(SIM, ShieldConfig(react="fallback")), Shield(SIM, ShieldConfig(react="tiered"))
+    cands = torch.cat((torch.zeros(1, 2), tiered.grid)).view(1, 1, -1, 2)
+
+    def flown(shield, obs):
+        out, over = shield(obs, zero)
+        assert bool(over[0, 0])
+        c = out.view(1, 1, 1, 2)
+        return float(shield.closest_approach(obs, c)), float(shield.closest_approach(obs, c, react=True))
+
+    # Converging from 29 m: no candidate keeps 8 m against every reply, some do if the other holds.
+    obs = _pair((17.0, -23.0, 0.9, 0.3, 13.0))
+    worst = tiered.closest_approach(obs, cands, react=True)[0, 0]
+    held = tiered.closest_approach(obs, cands)[0, 0]
+    assert float(worst.max()) < 8.0 and bool((held >= 8.0).any())
+    # `fallback` flies the widest worst case, which the other holding brings under 8 m; `tiered` the
+    # widest worst case among the candidates that keep 8 m if the other holds.
+    f_held, f_worst = flown(fallback, obs)
+    assert f_worst == pytest.approx(float(worst.max())) and f_held < 8.0
+    t_held, t_worst = flown(tiered, obs)
+    assert t_held >= 8.0 and t_worst == pytest.approx(float(worst[held >= 8.0].max()))
+    # (3.4 m), not the safe-if-held candidate nearest the policy's a = 0: -a_r alone, 1.7 m.
+    assert bool(held[2] >= 8.0) and t_worst > float(worst[2]) + 1.0
+    # 6 m apart: none keeps 8 m even if the other holds; `tiered` flies the widest if it holds.
+    close = _pair((0.0, -6.0, 0.4, -0.1, 15.0))
+    held = tiered.closest_approach(close, cands)[0, 0]
+    assert float(held.max()) < 8.0 and flown(tiered, close)[0] == pytest.approx(float(held.max()))
 
 
 def test_shielded_actions_stay_in_the_box_for_random_squads():

@@ -452,7 +452,7 @@ class HighFiConfig:
         )
 
 
-REACTS = ("off", "fallback", "always")
+REACTS = ("off", "fallback", "tiered", "always")
 """Where the shield doubts the others' coming action (:attr:`ShieldConfig.react`)."""
 MANOEUVRES = ("nearest", "right")
 """The shield's choices among safe candidates (:attr:`ShieldConfig.manoeuvre`)."""
@@ -500,7 +500,10 @@ class ShieldConfig:
     many roll and airspeed changes of up to one action more than its age allows, and the closest
     counts, when the shield chooses its manoeuvre (``fallback``, the default) or also when it
     decides whether to take over (``always``, which takes over far more often). The manoeuvre is
-    then the best against whatever the other does."""
+    then the best against whatever the other does. ``tiered`` chooses it in three tiers: the one
+    nearest the policy's action among those that keep ``margin`` against every reply; else, among
+    those that keep it if the others hold, the one with the widest worst case; else the one with
+    the widest separation if they hold (``fallback`` goes straight to the widest worst case)."""
 
     def __post_init__(self) -> None:
         c = "ShieldConfig"

@@ -24,6 +24,9 @@ With ``ShieldConfig.react`` (default ``fallback``) the manoeuvre is chosen again
 coming action too, which no link carries: each other follower also flies each of 3 x 3 setpoint
 changes of up to one action, the closest counts, and "keeps ``margin``" and "the widest predicted
 separation" are against the other's worst reply (``always``: the decision to take over as well).
+``tiered`` puts a tier between the two: when no candidate keeps ``margin`` against every reply, the
+one with the widest worst case among those that keep it if the others hold, and when none does
+that either, the widest if they hold.
 
 Geometrically: a follower about to pass another close turns and/or changes speed away, by the
 least change that restores the margin within the horizon. Both followers of a close pair decide
@@ -142,6 +145,9 @@ class Shield:
             if self.cfg.manoeuvre == "right":  # a safe right turn first (roll action +a_r: psi falls, eq. 1)
                 change = change + 100.0 * (cands[..., 0] < self.scale[0].to(a.dtype) - 1e-6)
             score = torch.where(sep >= m, 1e6 - change, sep)  # safe and nearest the policy, else widest
+            if react == "tiered":  # else safe if the others hold and the widest worst case, else widest held
+                held = self.closest_approach(sub, cands[:, None], sub_age)[:, 0]
+                score = torch.where(sep >= m, 2e6 - change, torch.where(held >= m, 1e6 + sep, held))
             out[b, i] = cands[torch.arange(a.shape[0]), score.argmax(-1)]
             self.interventions += int(b.numel())
         return out, intervene
