@@ -144,10 +144,13 @@ class Shield:
             change = ((cands - a[:, None]) / self.scale.to(a.dtype)).abs().sum(-1)
             if self.cfg.manoeuvre == "right":  # a safe right turn first (roll action +a_r: psi falls, eq. 1)
                 change = change + 100.0 * (cands[..., 0] < self.scale[0].to(a.dtype) - 1e-6)
-            score = torch.where(sep >= m, 1e6 - change, sep)  # safe and nearest the policy, else widest
-            if react == "tiered":  # else safe if the others hold and the widest worst case, else widest held
+            if react == "tiered":
+                # safe and nearest the policy, else safe if the others hold with the widest worst case,
+                # else the widest if they hold
                 held = self.closest_approach(sub, cands[:, None], sub_age)[:, 0]
                 score = torch.where(sep >= m, 2e6 - change, torch.where(held >= m, 1e6 + sep, held))
+            else:
+                score = torch.where(sep >= m, 1e6 - change, sep)  # safe and nearest the policy, else widest
             out[b, i] = cands[torch.arange(a.shape[0]), score.argmax(-1)]
             self.interventions += int(b.numel())
         return out, intervene
