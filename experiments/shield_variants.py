@@ -45,6 +45,9 @@ VARIANTS: list[tuple[str, dict | None]] = [
     ("react fallback (the default: the others' coming action, in the manoeuvre)", {"react": "fallback"}),
     ("react always (also in the decision to take over)", {"react": "always"}),
     ("react tiered (else the widest worst case among those safe if the others hold)", {"react": "tiered"}),
+    ("react agreed (else its half of a plan agreed with the closest other)", {"react": "agreed"}),
+    ("react fallback, doubting only the coming step (doubt step)", {"doubt": "step"}),
+    ("react agreed, doubting only the coming step", {"react": "agreed", "doubt": "step"}),
 ]
 
 

@@ -10,9 +10,9 @@ from fwflock.cli import main
 from fwflock.config import REACTS, ConfigError, LinkConfig, ScenarioConfig, ShieldConfig, SimConfig
 from fwflock.eval.evaluate import evaluate_policy
 from fwflock.mdp.env import FlockEnv
-from fwflock.mdp.observation import Observation, observe_received, others_index
+from fwflock.mdp.observation import Observation, observe, observe_received, others_index
 from fwflock.safety.links import Links
-from fwflock.safety.shield import Shield
+from fwflock.safety.shield import PLAN_QUANTUM, Shield
 
 SIM = SimConfig()
 
@@ -119,9 +119,22 @@ def test_react_doubts_the_others_coming_action_and_its_manoeuvre_is_the_best_wor
     # only `always` acts on before it happens.
     beside = _pair((0.0, 15.0, 0.0, 0.0, 15.0))
     takes_over = [bool(Shield(SIM, ShieldConfig(react=r))(beside, zero)[1][0, 0]) for r in REACTS]
-    assert takes_over == [False, False, False, True]
+    assert takes_over == [r == "always" for r in REACTS]
     with pytest.raises(ConfigError, match=r"ShieldConfig\.react"):
         ShieldConfig(react="sometimes")
+
+
+def test_doubt_step_doubts_one_action_whatever_the_age():
+    obs, a = _pair((40.0, 25.0, 3.1, 0.0, 15.0)), torch.zeros(1, 1, 1, 2)  # passing 25 m off, head-on
+    by_age, by_step = Shield(SIM), Shield(SIM, ShieldConfig(doubt="step"))
+    fresh, old = torch.zeros(1, 1, 1), torch.full((1, 1, 1), 2.0)
+    one = float(by_age.closest_approach(obs, a, fresh, react=True))
+    assert float(by_step.closest_approach(obs, a, fresh, react=True)) == pytest.approx(one)
+    # Two steps old: only the stale margin (2 m a step) comes off; `age` also doubts three actions.
+    assert float(by_step.closest_approach(obs, a, old, react=True)) == pytest.approx(one - 4.0, abs=1e-5)
+    assert float(by_age.closest_approach(obs, a, old, react=True)) < one - 4.0 - 2.0
+    with pytest.raises(ConfigError, match=r"ShieldConfig\.doubt"):
+        ShieldConfig(doubt="sometimes")
 
 
 def test_tiered_prefers_a_manoeuvre_safe_if_the_others_hold_to_the_widest_worst_case():
@@ -152,6 +165,61 @@ def test_tiered_prefers_a_manoeuvre_safe_if_the_others_hold_to_the_widest_worst_
     close = _pair((0.0, -6.0, 0.4, -0.1, 15.0))
     held = tiered.closest_approach(close, cands)[0, 0]
     assert float(held.max()) < 8.0 and flown(tiered, close)[0] == pytest.approx(float(held.max()))
+
+
+def _squad(others, turn=0.7):
+    """The truth of a squad of followers ``[(x, y, psi)]`` at 15 m/s, wings level, the whole scene
+    turned by ``turn`` (so that each follower's frame is not the world's), and both views of it."""
+    f = torch.zeros(1, len(others), 6, dtype=torch.float64)
+    for k, (x, y, psi) in enumerate(others):
+        f[0, k, 0] = math.cos(turn) * x - math.sin(turn) * y
+        f[0, k, 1] = math.sin(turn) * x + math.cos(turn) * y
+        f[0, k, 2], f[0, k, 4] = psi + turn, 15.0
+    lead = torch.tensor([[-200.0, 0.0, 0.0, 0.0, 15.0, 0.0]], dtype=torch.float64)
+    command = torch.tensor([[0.0, 15.0]], dtype=torch.float64)
+    return observe(lead, command, f, torch.ones(1, len(others), dtype=torch.bool))
+
+
+def test_agreed_pairs_fly_both_halves_of_one_plan():
+    sh = {r: Shield(SIM, ShieldConfig(react=r)) for r in ("fallback", "agreed")}
+    grid = sh["agreed"].grid.double()
+
+    def flown(react, obs):
+        out, over = sh[react](obs, torch.zeros(1, 2, 2, dtype=torch.float64))
+        assert bool(over.all())
+        return [int((grid - out[0, k]).abs().sum(-1).argmin()) for k in range(2)]  # grid indices
+
+    # Head-on from 80 m: alone, each flies its widest worst case, and the two together pass 1.8 m
+    # apart; agreed, they fly the best plan of the pair (9.2 m) but for a quantum.
+    obs = _squad([(0.0, 0.0, 0.0), (80.0, 0.0, math.pi)])
+    d = sh["agreed"].joint(obs, torch.zeros(1, 2, dtype=torch.long))[0, 0]  # [follower 0's, follower 1's]
+    alone, agreed = flown("fallback", obs), flown("agreed", obs)
+    assert float(d[alone[0], alone[1]]) < 2.0 and float(d[agreed[0], agreed[1]]) >= float(d.max()) - PLAN_QUANTUM
+    # The views of a symmetric pair differ only by rounding in their frames: both turn right,
+    # which the pair's plan prefers among plans equal to a quantum, and slow down.
+    for gap in (45.0, 60.0):
+        picks = flown("agreed", _squad([(0.0, 0.0, 0.0), (gap, 0.0, math.pi)]))
+        assert all(grid[k, 0] > 0 and grid[k, 1] < 0 for k in picks), picks
+    assert agreed[0] == agreed[1] and grid[agreed[0], 0] > 0  # from 80 m too: both turn right
+    # A third follower 10 m off follower 0's right wing: the plan keeps each of the pair clear of
+    # everyone else as well, so 0 turns left (away from it) and 1 holds; both views give that plan.
+    obs = _squad([(0.0, 0.0, 0.0), (80.0, 0.0, math.pi), (0.0, -10.0, 0.0)])
+    out, over = sh["agreed"](obs, torch.zeros(1, 3, 2, dtype=torch.float64))
+    picks = [int((grid - out[0, k]).abs().sum(-1).argmin()) for k in range(2)]
+    assert over[0].tolist() == [True, True, False] and grid[picks[0], 0] < 0 and picks[1] == 4  # 4: a = 0
+    sep = sh["agreed"].separation(obs, out[:, :, None], react=True)[0, 0, 0]  # follower 0 from 1 and 2
+    assert float(sep[1]) >= 8.0 and float(d[picks[0], picks[1]]) > float(d[alone[0], alone[1]])
+    # Only a pair each of whom is the other's closest (all holding) agrees: 0's closest is 1, whose
+    # closest is 2, 3.9 m off; 0 flies its widest worst case as with `fallback`, 1 and 2 their plan.
+    obs = _squad([(0.0, 5.0, 0.0), (60.0, 0.0, math.pi), (63.0, -2.5, math.pi)])
+    assert sh["agreed"].held_pairs(obs)[0, 1, 0].argmin() == 2  # 1's view: itself, then 0, then 2
+    zero3 = torch.zeros(1, 3, 2, dtype=torch.float64)
+    (by_itself, _), (paired, over) = (sh[r](obs, zero3) for r in ("fallback", "agreed"))
+    assert bool(over.all()) and torch.equal(paired[0, 0], by_itself[0, 0])
+    assert not torch.equal(paired[0, 1:], by_itself[0, 1:])
+    # Far apart, the shield stays silent.
+    far = _squad([(0.0, 0.0, 0.0), (0.0, 200.0, 0.0)])
+    assert not bool(sh["agreed"](far, torch.zeros(1, 2, 2, dtype=torch.float64))[1].any())
 
 
 def test_shielded_actions_stay_in_the_box_for_random_squads():

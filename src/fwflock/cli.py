@@ -258,7 +258,7 @@ def _evaluation_args(args: argparse.Namespace) -> tuple[tuple[str, ...], Path | 
 
 
 def _add_shield(p: argparse.ArgumentParser, links: bool = False, switch: bool = True) -> None:
-    from fwflock.config import MANOEUVRES, REACTS, ShieldConfig
+    from fwflock.config import DOUBTS, MANOEUVRES, REACTS, ShieldConfig
 
     d = ShieldConfig()
     if switch:
@@ -273,7 +273,12 @@ def _add_shield(p: argparse.ArgumentParser, links: bool = False, switch: bool = 
     )
     p.add_argument(
         "--shield-react", choices=REACTS, default=d.react,
-        help="doubt the others' coming action: in the manoeuvre (fallback), also in taking over (always)",
+        help="doubt the others' coming action: in the manoeuvre (fallback), with a plan agreed by a close pair "
+        "(agreed), also in taking over (always); see ShieldConfig.react",
+    )  # fmt: skip
+    p.add_argument(
+        "--shield-doubt", choices=DOUBTS, default=d.doubt,
+        help="behind a stale state, doubt age + 1 actions of the other's (age) or only the coming one (step)",
     )  # fmt: skip
     if links:
         _add_links(p)
@@ -304,6 +309,7 @@ def _shield_config(args: argparse.Namespace):
         stale_margin=args.shield_stale_margin,
         manoeuvre=args.shield_manoeuvre,
         react=args.shield_react,
+        doubt=args.shield_doubt,
     )
     return cfg if getattr(args, "shield", True) else None
 

@@ -452,9 +452,10 @@ class HighFiConfig:
         )
 
 
-REACTS = ("off", "fallback", "tiered", "always")
+REACTS = ("off", "fallback", "tiered", "agreed", "always")
 """Where the shield doubts the others' coming action (:attr:`ShieldConfig.react`)."""
 MANOEUVRES = ("nearest", "right")
+DOUBTS = ("age", "step")
 """The shield's choices among safe candidates (:attr:`ShieldConfig.manoeuvre`)."""
 
 
@@ -503,7 +504,18 @@ class ShieldConfig:
     then the best against whatever the other does. ``tiered`` chooses it in three tiers: the one
     nearest the policy's action among those that keep ``margin`` against every reply; else, among
     those that keep it if the others hold, the one with the widest worst case; else the one with
-    the widest separation if they hold (``fallback`` goes straight to the widest worst case)."""
+    the widest separation if they hold (``fallback`` goes straight to the widest worst case).
+    ``agreed`` is ``fallback`` but for a pair each of whom is the other's closest (all holding):
+    when no candidate keeps ``margin`` against every reply, it flies its half of the joint plan that
+    both compute from the states they have of each other and of everyone around them, the grid
+    pair of actions that keeps the two ``margin`` apart and clear of the rest against their worst
+    reply by the least change, else the widest (:meth:`fwflock.safety.shield.Shield.joint`)."""
+
+    doubt: str = "age"
+    """How far the others' coming action is doubted behind a stale state, with ``react``: ``age``
+    (the default) by as many actions as the state is old, plus one, the most it may have changed
+    since; ``step`` by one action whatever the age (the coming step only: what it did since is left
+    to dead reckoning and ``stale_margin``)."""
 
     def __post_init__(self) -> None:
         c = "ShieldConfig"
@@ -517,6 +529,7 @@ class ShieldConfig:
         )  # fmt: skip
         _check(self.manoeuvre in MANOEUVRES, c, "manoeuvre", f"one of {', '.join(MANOEUVRES)}", self.manoeuvre)
         _check(self.react in REACTS, c, "react", f"one of {', '.join(REACTS)}", self.react)
+        _check(self.doubt in DOUBTS, c, "doubt", f"one of {', '.join(DOUBTS)}", self.doubt)
         for name in ("roll_levels", "speed_levels", "stale_levels"):
             v = getattr(self, name)
             _check(isinstance(v, int) and 1 <= v <= 9, c, name, "an integer in 1..9", v)

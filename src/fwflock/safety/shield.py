@@ -28,6 +28,14 @@ separation" are against the other's worst reply (``always``: the decision to tak
 one with the widest worst case among those that keep it if the others hold, and when none does
 that either, the widest if they hold.
 
+``agreed`` replaces that last resort, for a pair each of whom is the other's closest (every
+follower holding), by a plan both compute alike: each flies its half of the grid pair of actions
+that keeps the two ``margin`` apart, and each clear of everyone else against their worst reply, by
+the least change from holding, or when none does the widest. Separations count in quanta of
+:data:`PLAN_QUANTUM` and ties go by the rules of the air (a right turn first), so that the two
+views, which differ by rounding and by what the links delivered, choose the same plan; nothing is
+sent for it. Its trigger stays each follower's own (its policy's action against the others holding).
+
 Geometrically: a follower about to pass another close turns and/or changes speed away, by the
 least change that restores the margin within the horizon. Both followers of a close pair decide
 alone; each decides to take over assuming the other holds its roll and airspeed, and each turns away.
@@ -43,10 +51,29 @@ import torch
 from torch import Tensor
 
 from fwflock.config import ShieldConfig, SimConfig
-from fwflock.mdp.observation import Observation
+from fwflock.mdp.observation import Observation, others_index
 from fwflock.sim.kinematics import FixedWingKinematics, action_bounds, stack_features
 
 Controller = Callable[[Observation], Tensor]
+
+PLAN_QUANTUM = 0.25
+"""[m] With ``react = "agreed"``, predicted separations closer than this rank alike (a grid the two
+followers of a pair share, so that rounding in their own frames does not split their choice)."""
+
+
+def _own(obs: Observation) -> Tensor:
+    """``[B, N, 6]`` each follower's own state in its frame: at the origin, heading 0, its roll and
+    airspeed (s_4^e, s_7^e)."""
+    s_e = obs.s_e
+    zero = torch.zeros_like(s_e[..., 0])
+    return stack_features((zero, zero, zero, s_e[..., 3], s_e[..., 6], zero))
+
+
+def _others(obs: Observation, sim: SimConfig) -> Tensor:
+    """``[B, N, J, 6]`` the other followers' states as received, in each follower's frame (eq. 3)."""
+    ox, oy, opsi, ophi, ov = obs.s_o.unbind(-1)
+    ov = torch.where(obs.s_o_mask, ov, torch.full_like(ov, sim.v_min))  # padded rows: finite
+    return stack_features((ox, oy, opsi, ophi, ov, torch.zeros_like(ox)))
 
 
 class Shield:
@@ -63,6 +90,15 @@ class Shield:
         speeds = torch.linspace(-a_v, a_v, c.speed_levels) if c.speed_levels > 1 else torch.zeros(1)
         self.grid = torch.cartesian_prod(rolls, speeds)  # [K, 2]
         self.scale = torch.tensor([a_r, a_v])
+        # react = "agreed": each joint plan's change from holding (in half-widths), and an order between
+        # plans otherwise equal: the rules of the air, a right turn first, then the airspeed held, then slower
+        unit = (self.grid / self.scale).tolist()
+        order = sorted(range(len(unit)), key=lambda k: (-unit[k][0], abs(unit[k][1]), unit[k][1]))
+        pref = torch.empty(len(unit))
+        pref[order] = torch.arange(len(unit), dtype=pref.dtype)
+        cost = (self.grid / self.scale).abs().sum(-1)
+        self.plan_cost = cost[:, None] + cost[None, :]  # [G, G]: the lower slot's action, the higher slot's
+        self.plan_order = -(len(unit) * pref[:, None] + pref[None, :]) / len(unit) ** 2  # in (-1, 0]
         self.interventions = 0
         self.decisions = 0
         self.record: list[Tensor] | None = None
@@ -76,35 +112,81 @@ class Shield:
             out.append(state[..., :2])
         return torch.stack(out)
 
+    def _fly(self, state: Tensor, actions: Tensor) -> Tensor:
+        """``state [..., 6]`` flying each of ``actions [..., K, 2]`` through eqs. (4)-(5), then holding
+        those setpoints -> ``[S, ..., K, 2]`` positions at each sample."""
+        sim = self.sim
+        phi = (state[..., 3, None] + actions[..., 0]).clamp(-sim.roll_bound, sim.roll_bound)  # eq. (4)
+        v = (state[..., 4, None] + actions[..., 1]).clamp(sim.v_min, sim.v_max)  # eq. (5)
+        start = state[..., None, :].expand(*actions.shape[:-1], 6)
+        return self._roll_out(start.contiguous(), torch.stack((phi, v), -1))
+
+    def joint(self, obs: Observation, partner: Tensor) -> Tensor:
+        """``[B, N, G, G]`` predicted closest approach [m] of each follower to one other follower
+        (``partner [B, N]``, its row in s^o) when the first flies grid action ``g`` and the partner
+        grid action ``h`` (each then holding its setpoints), from the states as received."""
+        own = _own(obs)
+        other = _others(obs, self.sim).gather(2, partner[..., None, None].expand(-1, -1, 1, 6))[:, :, 0]
+        grid = self.grid.to(own.dtype).expand(*own.shape[:-1], -1, -1)
+        ego, mate = self._fly(own, grid), self._fly(other, grid)  # [S, B, N, G, 2]
+        d = torch.linalg.vector_norm(ego[:, :, :, :, None] - mate[:, :, :, None], dim=-1)
+        return d.amin(0)
+
+    def held_pairs(self, obs: Observation) -> Tensor:
+        """``[B, N, 1+J, 1+J]`` each follower's view of every pair's predicted closest approach [m]
+        when all hold their roll and airspeed, itself first then its s^o rows; +inf on the diagonal
+        and for padded rows."""
+        everyone = torch.cat((_own(obs)[:, :, None], _others(obs, self.sim)), 2)  # [B, N, 1+J, 6]
+        path = self._roll_out(everyone, everyone[..., [3, 4]])  # [S, B, N, 1+J, 2]
+        d = torch.linalg.vector_norm(path[..., :, None, :] - path[..., None, :, :], dim=-1).amin(0)
+        real = torch.cat((torch.ones_like(obs.s_o_mask[..., :1]), obs.s_o_mask), -1)
+        eye = torch.eye(real.shape[-1], dtype=torch.bool)
+        return d.masked_fill(~(real[..., :, None] & real[..., None, :]) | eye, math.inf)
+
+    def partner_clearance(self, obs: Observation, partner: Tensor, age: Tensor | None = None) -> Tensor:
+        """``[B, N, G]`` each follower's view of how close its partner (``partner [B, N]``, its row in
+        s^o) would come to anyone but the two of them, flying each grid action, against their worst
+        reply (:meth:`separation` with ``react``), from the states as received."""
+        others = _others(obs, self.sim)
+        mate = others.gather(2, partner[..., None, None].expand(-1, -1, 1, 6))[:, :, 0]  # [B, N, 6]
+        mask = obs.s_o_mask.scatter(2, partner[..., None], False)
+        grid = self.grid.to(mate.dtype).expand(*mate.shape[:-1], -1, -1)
+        return self._separation(mate, others, mask, grid, age, True).amin(-1)
+
     def closest_approach(
         self, obs: Observation, actions: Tensor, age: Tensor | None = None, react: bool = False
     ) -> Tensor:
         """``[B, N, K]`` predicted closest approach [m] of each follower to any other follower for
         each of ``K`` candidate actions ``actions [B, N, K, 2]``; +inf with no other follower.
+        :meth:`separation` gives it to each other follower."""
+        return self.separation(obs, actions, age, react).amin(-1)
+
+    def separation(self, obs: Observation, actions: Tensor, age: Tensor | None = None, react: bool = False) -> Tensor:
+        """``[B, N, K, J]`` predicted closest approach [m] of each follower to each other follower
+        (in the s^o layout, eq. 3) for each of ``K`` candidate actions ``actions [B, N, K, 2]``;
+        +inf for padded rows.
 
         ``age [B, N, J]``: steps since each other follower's state was measured. Each step of age
         takes ``stale_margin`` off that follower's distance, and widens its hypotheses: it flies
         each of ``stale_levels`` x ``stale_levels`` setpoint changes of up to ``age`` actions, and
         the closest counts. ``react``: each other follower may also change its setpoints by up to
         one action in the coming step (``ShieldConfig.react``), with at least 3 x 3 hypotheses."""
-        sim, cfg, s_e, s_o = self.sim, self.cfg, obs.s_e, obs.s_o
-        dt = s_e.dtype
-        zero = torch.zeros_like(s_e[..., 0])
-        phi, v = s_e[..., 3], s_e[..., 6]  # the ego's own roll and airspeed (s_4^e, s_7^e)
-        own = stack_features((zero, zero, zero, phi, v, zero))  # [B, N, 6]: the ego frame
-        k = actions.shape[2]
-        own = own[:, :, None].expand(-1, -1, k, -1)
-        phi_d = (phi[..., None] + actions[..., 0]).clamp(-sim.roll_bound, sim.roll_bound)  # eq. (4)
-        v_d = (v[..., None] + actions[..., 1]).clamp(sim.v_min, sim.v_max)  # eq. (5)
-        ego_path = self._roll_out(own.contiguous(), torch.stack((phi_d, v_d), -1))  # [S, B, N, K, 2]
-        ox, oy, opsi, ophi, ov = s_o.unbind(-1)  # [B, N, J]: as received, in the ego's frame
-        ov_safe = torch.where(obs.s_o_mask, ov, torch.full_like(ov, sim.v_min))  # padded rows: finite
-        others = stack_features((ox, oy, opsi, ophi, ov_safe, torch.zeros_like(ox)))[None]  # [1, B, N, J, 6]
-        o_phi, o_v = ophi[None], ov_safe[None]
-        doubt = torch.zeros_like(ov) if age is None else age.to(dt)  # steps of the other's flight to guess
+        return self._separation(_own(obs), _others(obs, self.sim), obs.s_o_mask, actions, age, react)
+
+    def _separation(
+        self, own: Tensor, others: Tensor, mask: Tensor, actions: Tensor, age: Tensor | None, react: bool
+    ) -> Tensor:
+        """:meth:`separation` of ``own [B, N, 6]`` from ``others [B, N, J, 6]`` where ``mask [B, N, J]``,
+        all in one frame."""
+        sim, cfg = self.sim, self.cfg
+        dt = own.dtype
+        ego_path = self._fly(own, actions)  # [S, B, N, K, 2]
+        o_phi, o_v = others[..., 3][None], others[..., 4][None]
+        others = others[None]  # [1, B, N, J, 6]
+        doubt = torch.zeros_like(mask, dtype=dt) if age is None else age.to(dt)  # steps of the other's flight to guess
         levels = cfg.stale_levels
         if react:
-            doubt, levels = doubt + 1, max(levels, 3)
+            doubt, levels = (doubt + 1 if cfg.doubt == "age" else torch.ones_like(doubt)), max(levels, 3)
         if levels > 1 and bool((doubt > 0).any()):
             a_r, a_v = action_bounds(sim)
             unit = torch.linspace(-1.0, 1.0, levels, dtype=dt)
@@ -118,8 +200,8 @@ class Shield:
         d = torch.linalg.vector_norm(ego_path[:, :, :, :, None, None] - other_path[:, :, :, None], dim=-1)
         if age is not None:  # d: [S, B, N, K, H, J]
             d = d - (cfg.stale_margin * age.to(dt))[None, :, :, None, None, :]
-        d = d.masked_fill(~obs.s_o_mask[None, :, :, None, None, :], math.inf)
-        return d.amin(dim=(0, 4, 5)).to(dt)
+        d = d.masked_fill(~mask[None, :, :, None, None, :], math.inf)
+        return d.amin(dim=(0, 4)).to(dt)
 
     def __call__(self, obs: Observation, actions: Tensor, age: Tensor | None = None) -> tuple[Tensor, Tensor]:
         """The actions to fly ``[B, N, 2]`` and which followers the shield overrode ``[B, N]``.
@@ -140,11 +222,14 @@ class Shield:
             grid = self.grid.to(a.dtype)
             cands = torch.cat((a[:, None], grid.expand(a.shape[0], -1, -1)), dim=1)  # [M, 1+K, 2]
             sub_age = None if age is None else age[b, i][:, None]
-            sep = self.closest_approach(sub, cands[:, None], sub_age, react != "off")[:, 0]  # [M, 1+K]
+            per_other = self.separation(sub, cands[:, None], sub_age, react != "off")[:, 0]  # [M, 1+K, J]
+            sep = per_other.amin(-1)  # [M, 1+K]
             change = ((cands - a[:, None]) / self.scale.to(a.dtype)).abs().sum(-1)
             if self.cfg.manoeuvre == "right":  # a safe right turn first (roll action +a_r: psi falls, eq. 1)
                 change = change + 100.0 * (cands[..., 0] < self.scale[0].to(a.dtype) - 1e-6)
-            if react == "tiered":
+            if react == "agreed":
+                score = self._agreed(sub, cands, per_other, change, sub_age, i, actions.shape[1])
+            elif react == "tiered":
                 # safe and nearest the policy, else safe if the others hold with the widest worst case,
                 # else the widest if they hold
                 held = self.closest_approach(sub, cands[:, None], sub_age)[:, 0]
@@ -154,6 +239,56 @@ class Shield:
             out[b, i] = cands[torch.arange(a.shape[0]), score.argmax(-1)]
             self.interventions += int(b.numel())
         return out, intervene
+
+    def _agreed(
+        self, sub: Observation, cands: Tensor, per_other: Tensor, change: Tensor, age: Tensor | None,
+        slot: Tensor, n: int,
+    ) -> Tensor:  # fmt: skip
+        """``react = "agreed"``: the score of each candidate ``[M, 1+K]`` (the highest flies) for the
+        ``M`` followers the shield overrides, ``sub`` their observations, ``per_other [M, 1+K, J]``
+        each candidate's separation from each other follower against its worst reply.
+
+        A candidate that keeps ``margin`` against every reply wins as with ``fallback``. When none
+        does, the follower and its partner, the other it comes closest to with its policy's action
+        (the others holding), fly the joint plan both can compute from the pair's states: among the
+        grid's pairs of actions the one that keeps the pair ``margin`` apart by the least change
+        from holding (the widest apart when none does), ordered by the pair's slots so that both
+        pick the same; its own half flies if it keeps ``margin`` from everyone else against their
+        worst reply, else the widest worst case."""
+        m = self.cfg.margin
+        sep = per_other.amin(-1)
+        score = torch.where(sep >= m, 2e6 - change, sep)
+        alone = ~(sep >= m).any(-1)  # [M]: no candidate is safe against every reply
+        if not alone.any():
+            return score
+        pairs = self.held_pairs(sub)[:, 0]  # [M, 1+J, 1+J]: itself first, then its s^o rows
+        partner = pairs[:, 0].argmin(-1) - 1  # [M]: its row in s^o
+        mutual = pairs.gather(1, (1 + partner)[:, None, None].expand(-1, 1, pairs.shape[-1]))[:, 0].argmin(-1) == 0
+        alone &= mutual  # each is the other's closest: both can tell they are a pair
+        if not alone.any():
+            return score
+        g = self.grid.shape[0]
+        mine = per_other[:, 1:].scatter(2, partner[:, None, None].expand(-1, g, 1), math.inf).amin(-1)  # [M, G]
+        theirs = self.partner_clearance(sub, partner[:, None], age)[:, 0]  # [M, G]
+        d = self.joint(sub, partner[:, None])[:, 0]  # [M, G, G]: its action, the partner's
+        d = torch.minimum(d, torch.minimum(mine[:, :, None], theirs[:, None, :]))
+        first = slot < others_index(n)[slot, partner]  # its half is the first of the pair's (slot order)
+        plan = torch.where(first[:, None, None], d, d.transpose(1, 2))  # [M, lower slot's, higher slot's]
+        best = self._plan_score(plan).flatten(1).argmax(-1)  # the same for both, up to their views' differences
+        own = 1 + torch.where(first, best // g, best % g)  # [M]: its half, a candidate index
+        rows = alone.nonzero(as_tuple=True)[0]
+        score[rows] = -math.inf
+        score[rows, own[rows]] = 3e6
+        return score
+
+    def _plan_score(self, d: Tensor) -> Tensor:
+        """The score of each joint plan ``[..., G, G]`` (lower slot's action, higher slot's) from its
+        predicted separation ``d``: those that keep ``margin`` first, by the least change, then the
+        widest; separations counted in whole quanta of :data:`PLAN_QUANTUM`, so that two followers
+        whose views differ by a rounding error rank alike, and ties go by :attr:`plan_order`."""
+        q = torch.floor(d.clamp(max=99.0) / PLAN_QUANTUM)  # whole quanta, at most 396
+        cost, order = self.plan_cost.to(d.dtype), self.plan_order.to(d.dtype)
+        return torch.where(d >= self.cfg.margin, 1e6 - 1e3 * cost, 0.0) + q + order
 
     @property
     def rate(self) -> float:
