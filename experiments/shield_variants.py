@@ -45,9 +45,11 @@ VARIANTS: list[tuple[str, dict | None]] = [
     ("react fallback (the default: the others' coming action, in the manoeuvre)", {"react": "fallback"}),
     ("react always (also in the decision to take over)", {"react": "always"}),
     ("react tiered (else the widest worst case among those safe if the others hold)", {"react": "tiered"}),
-    ("react agreed (else its half of a plan agreed with the closest other)", {"react": "agreed"}),
+    ("react agreed (else its half of a plan agreed with the closest other; agree_age 0)", {"react": "agreed"}),
     ("react fallback, doubting only the coming step (doubt step)", {"doubt": "step"}),
     ("react agreed, doubting only the coming step", {"react": "agreed", "doubt": "step"}),
+    ("react agreed on any state (agree_age 30)", {"react": "agreed", "agree_age": 30}),
+    ("react agreed on any state, doubting only the coming step", {"react": "agreed", "agree_age": 30, "doubt": "step"}),
 ]
 
 

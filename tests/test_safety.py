@@ -135,6 +135,8 @@ def test_doubt_step_doubts_one_action_whatever_the_age():
     assert float(by_age.closest_approach(obs, a, old, react=True)) < one - 4.0 - 2.0
     with pytest.raises(ConfigError, match=r"ShieldConfig\.doubt"):
         ShieldConfig(doubt="sometimes")
+    with pytest.raises(ConfigError, match=r"ShieldConfig\.agree_age"):
+        ShieldConfig(agree_age=-1)
 
 
 def test_tiered_prefers_a_manoeuvre_safe_if_the_others_hold_to_the_widest_worst_case():
@@ -201,6 +203,11 @@ def test_agreed_pairs_fly_both_halves_of_one_plan():
         picks = flown("agreed", _squad([(0.0, 0.0, 0.0), (gap, 0.0, math.pi)]))
         assert all(grid[k, 0] > 0 and grid[k, 1] < 0 for k in picks), picks
     assert agreed[0] == agreed[1] and grid[agreed[0], 0] > 0  # from 80 m too: both turn right
+    # A state of the partner that leaves a step to guess: no plan unless `agree_age` allows it.
+    zero2, guessed = torch.zeros(1, 2, 2, dtype=torch.float64), torch.ones(1, 2, 1)
+    assert torch.equal(sh["agreed"](obs, zero2, guessed)[0], sh["fallback"](obs, zero2, guessed)[0])
+    lenient = Shield(SIM, ShieldConfig(react="agreed", agree_age=1))(obs, zero2, guessed)[0]
+    assert not torch.equal(lenient, sh["fallback"](obs, zero2, guessed)[0])
     # A third follower 10 m off follower 0's right wing: the plan keeps each of the pair clear of
     # everyone else as well, so 0 turns left (away from it) and 1 holds; both views give that plan.
     obs = _squad([(0.0, 0.0, 0.0), (80.0, 0.0, math.pi), (0.0, -10.0, 0.0)])

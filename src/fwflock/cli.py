@@ -280,6 +280,10 @@ def _add_shield(p: argparse.ArgumentParser, links: bool = False, switch: bool = 
         "--shield-doubt", choices=DOUBTS, default=d.doubt,
         help="behind a stale state, doubt age + 1 actions of the other's (age) or only the coming one (step)",
     )  # fmt: skip
+    p.add_argument(
+        "--shield-agree-age", type=int, default=d.agree_age,
+        help="with --shield-react agreed: the most steps of the partner's flight left to guess for a joint plan",
+    )  # fmt: skip
     if links:
         _add_links(p)
 
@@ -310,6 +314,7 @@ def _shield_config(args: argparse.Namespace):
         manoeuvre=args.shield_manoeuvre,
         react=args.shield_react,
         doubt=args.shield_doubt,
+        agree_age=args.shield_agree_age,
     )
     return cfg if getattr(args, "shield", True) else None
 

@@ -517,6 +517,12 @@ class ShieldConfig:
     since; ``step`` by one action whatever the age (the coming step only: what it did since is left
     to dead reckoning and ``stale_margin``)."""
 
+    agree_age: int = 0
+    """With ``react = "agreed"``, the most steps of the partner's flight that the follower's state
+    of it may leave to guess (:meth:`fwflock.safety.links.Links.others_age`) for the pair to fly a
+    joint plan; beyond, ``fallback``. 0: only states it knows every step of (fresh, or carried
+    forward on the partner's sent intent), where the two views agree but for disturbances."""
+
     def __post_init__(self) -> None:
         c = "ShieldConfig"
         _check(
@@ -530,6 +536,10 @@ class ShieldConfig:
         _check(self.manoeuvre in MANOEUVRES, c, "manoeuvre", f"one of {', '.join(MANOEUVRES)}", self.manoeuvre)
         _check(self.react in REACTS, c, "react", f"one of {', '.join(REACTS)}", self.react)
         _check(self.doubt in DOUBTS, c, "doubt", f"one of {', '.join(DOUBTS)}", self.doubt)
+        _check(
+            isinstance(self.agree_age, int) and 0 <= self.agree_age <= 30, c, "agree_age", "an integer in 0..30 steps",
+            self.agree_age,
+        )  # fmt: skip
         for name in ("roll_levels", "speed_levels", "stale_levels"):
             v = getattr(self, name)
             _check(isinstance(v, int) and 1 <= v <= 9, c, name, "an integer in 1..9", v)

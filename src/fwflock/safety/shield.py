@@ -265,6 +265,8 @@ class Shield:
         partner = pairs[:, 0].argmin(-1) - 1  # [M]: its row in s^o
         mutual = pairs.gather(1, (1 + partner)[:, None, None].expand(-1, 1, pairs.shape[-1]))[:, 0].argmin(-1) == 0
         alone &= mutual  # each is the other's closest: both can tell they are a pair
+        if age is not None:  # and its state of the partner leaves at most `agree_age` steps to guess
+            alone &= age[:, 0].gather(1, partner[:, None])[:, 0] <= self.cfg.agree_age
         if not alone.any():
             return score
         g = self.grid.shape[0]
