@@ -249,12 +249,13 @@ class Shield:
         each candidate's separation from each other follower against its worst reply.
 
         A candidate that keeps ``margin`` against every reply wins as with ``fallback``. When none
-        does, the follower and its partner, the other it comes closest to with its policy's action
-        (the others holding), fly the joint plan both can compute from the pair's states: among the
-        grid's pairs of actions the one that keeps the pair ``margin`` apart by the least change
-        from holding (the widest apart when none does), ordered by the pair's slots so that both
-        pick the same; its own half flies if it keeps ``margin`` from everyone else against their
-        worst reply, else the widest worst case."""
+        does, and its closest other with everyone holding (:meth:`held_pairs`) has it as its own
+        closest, and its state of that partner leaves at most ``agree_age`` steps to guess, it
+        flies its half of the joint plan both can compute: among the grid's pairs of actions, the
+        one that keeps the two ``margin`` apart (:meth:`joint`) and each of them ``margin`` clear of
+        everyone else against their worst reply (:meth:`partner_clearance` for the partner) by the
+        least change from holding, else the widest (:meth:`_plan_score`), indexed by the pair's
+        slots so that both read the same plan. Otherwise the widest worst case, as ``fallback``."""
         m = self.cfg.margin
         sep = per_other.amin(-1)
         score = torch.where(sep >= m, 2e6 - change, sep)
