@@ -455,8 +455,9 @@ class HighFiConfig:
 REACTS = ("off", "fallback", "tiered", "agreed", "always")
 """Where the shield doubts the others' coming action (:attr:`ShieldConfig.react`)."""
 MANOEUVRES = ("nearest", "right")
-DOUBTS = ("age", "step")
 """The shield's choices among safe candidates (:attr:`ShieldConfig.manoeuvre`)."""
+DOUBTS = ("age", "step")
+"""How far the shield doubts the others' coming action behind a stale state (:attr:`ShieldConfig.doubt`)."""
 
 
 @dataclass(frozen=True)

@@ -92,13 +92,14 @@ class Shield:
         self.scale = torch.tensor([a_r, a_v])
         # react = "agreed": each joint plan's change from holding (in half-widths), and an order between
         # plans otherwise equal: the rules of the air, a right turn first, then the airspeed held, then slower
-        unit = (self.grid / self.scale).tolist()
-        order = sorted(range(len(unit)), key=lambda k: (-unit[k][0], abs(unit[k][1]), unit[k][1]))
-        pref = torch.empty(len(unit))
-        pref[order] = torch.arange(len(unit), dtype=pref.dtype)
-        cost = (self.grid / self.scale).abs().sum(-1)
+        unit = self.grid / self.scale
+        g = unit.shape[0]
+        order = sorted(range(g), key=lambda k: (-unit[k, 0].item(), abs(unit[k, 1].item()), unit[k, 1].item()))
+        pref = torch.empty(g)
+        pref[order] = torch.arange(g, dtype=pref.dtype)
+        cost = unit.abs().sum(-1)
         self.plan_cost = cost[:, None] + cost[None, :]  # [G, G]: the lower slot's action, the higher slot's
-        self.plan_order = -(len(unit) * pref[:, None] + pref[None, :]) / len(unit) ** 2  # in (-1, 0]
+        self.plan_order = -(g * pref[:, None] + pref[None, :]) / g**2  # in (-1, 0]
         self.interventions = 0
         self.decisions = 0
         self.record: list[Tensor] | None = None
@@ -121,12 +122,16 @@ class Shield:
         start = state[..., None, :].expand(*actions.shape[:-1], 6)
         return self._roll_out(start.contiguous(), torch.stack((phi, v), -1))
 
+    def _partner(self, others: Tensor, partner: Tensor) -> Tensor:
+        """``[B, N, 6]``: row ``partner [B, N]`` of ``others [B, N, J, 6]``."""
+        return others.gather(2, partner[..., None, None].expand(-1, -1, 1, others.shape[-1]))[:, :, 0]
+
     def joint(self, obs: Observation, partner: Tensor) -> Tensor:
         """``[B, N, G, G]`` predicted closest approach [m] of each follower to one other follower
         (``partner [B, N]``, its row in s^o) when the first flies grid action ``g`` and the partner
         grid action ``h`` (each then holding its setpoints), from the states as received."""
         own = _own(obs)
-        other = _others(obs, self.sim).gather(2, partner[..., None, None].expand(-1, -1, 1, 6))[:, :, 0]
+        other = self._partner(_others(obs, self.sim), partner)
         grid = self.grid.to(own.dtype).expand(*own.shape[:-1], -1, -1)
         ego, mate = self._fly(own, grid), self._fly(other, grid)  # [S, B, N, G, 2]
         d = torch.linalg.vector_norm(ego[:, :, :, :, None] - mate[:, :, :, None], dim=-1)
@@ -148,7 +153,7 @@ class Shield:
         s^o) would come to anyone but the two of them, flying each grid action, against their worst
         reply (:meth:`separation` with ``react``), from the states as received."""
         others = _others(obs, self.sim)
-        mate = others.gather(2, partner[..., None, None].expand(-1, -1, 1, 6))[:, :, 0]  # [B, N, 6]
+        mate = self._partner(others, partner)  # [B, N, 6]
         mask = obs.s_o_mask.scatter(2, partner[..., None], False)
         grid = self.grid.to(mate.dtype).expand(*mate.shape[:-1], -1, -1)
         return self._separation(mate, others, mask, grid, age, True).amin(-1)
@@ -227,26 +232,30 @@ class Shield:
             change = ((cands - a[:, None]) / self.scale.to(a.dtype)).abs().sum(-1)
             if self.cfg.manoeuvre == "right":  # a safe right turn first (roll action +a_r: psi falls, eq. 1)
                 change = change + 100.0 * (cands[..., 0] < self.scale[0].to(a.dtype) - 1e-6)
-            if react == "agreed":
-                score = self._agreed(sub, cands, per_other, change, sub_age, i, actions.shape[1])
-            elif react == "tiered":
+            if react == "tiered":
                 # safe and nearest the policy, else safe if the others hold with the widest worst case,
                 # else the widest if they hold
                 held = self.closest_approach(sub, cands[:, None], sub_age)[:, 0]
                 score = torch.where(sep >= m, 2e6 - change, torch.where(held >= m, 1e6 + sep, held))
             else:
-                score = torch.where(sep >= m, 1e6 - change, sep)  # safe and nearest the policy, else widest
+                # safe and nearest the policy, else widest. `agreed` was measured with 2e6, whose float32
+                # spacing (0.125) merges candidates nearer than that in `change` where 1e6's (0.0625) does not
+                top = 2e6 if react == "agreed" else 1e6
+                score = torch.where(sep >= m, top - change, sep)
+                if react == "agreed":
+                    self._agree(sub, score, per_other, sep, sub_age, i, actions.shape[1])
             out[b, i] = cands[torch.arange(a.shape[0]), score.argmax(-1)]
             self.interventions += int(b.numel())
         return out, intervene
 
-    def _agreed(
-        self, sub: Observation, cands: Tensor, per_other: Tensor, change: Tensor, age: Tensor | None,
+    def _agree(
+        self, sub: Observation, score: Tensor, per_other: Tensor, sep: Tensor, age: Tensor | None,
         slot: Tensor, n: int,
-    ) -> Tensor:  # fmt: skip
-        """``react = "agreed"``: the score of each candidate ``[M, 1+K]`` (the highest flies) for the
-        ``M`` followers the shield overrides, ``sub`` their observations, ``per_other [M, 1+K, J]``
-        each candidate's separation from each other follower against its worst reply.
+    ) -> None:  # fmt: skip
+        """``react = "agreed"``: rewrites, in place, ``fallback``'s ``score [M, 1+K]`` of each
+        candidate (the highest flies) for the ``M`` followers the shield overrides, ``sub`` their
+        observations, ``per_other [M, 1+K, J]`` each candidate's separation from each other follower
+        against its worst reply and ``sep [M, 1+K]`` the closest of them.
 
         A candidate that keeps ``margin`` against every reply wins as with ``fallback``. When none
         does, and its closest other with everyone holding (:meth:`held_pairs`) has it as its own
@@ -256,12 +265,9 @@ class Shield:
         everyone else against their worst reply (:meth:`partner_clearance` for the partner) by the
         least change from holding, else the widest (:meth:`_plan_score`), indexed by the pair's
         slots so that both read the same plan. Otherwise the widest worst case, as ``fallback``."""
-        m = self.cfg.margin
-        sep = per_other.amin(-1)
-        score = torch.where(sep >= m, 2e6 - change, sep)
-        alone = ~(sep >= m).any(-1)  # [M]: no candidate is safe against every reply
+        alone = ~(sep >= self.cfg.margin).any(-1)  # [M]: no candidate is safe against every reply
         if not alone.any():
-            return score
+            return
         pairs = self.held_pairs(sub)[:, 0]  # [M, 1+J, 1+J]: itself first, then its s^o rows
         partner = pairs[:, 0].argmin(-1) - 1  # [M]: its row in s^o
         mutual = pairs.gather(1, (1 + partner)[:, None, None].expand(-1, 1, pairs.shape[-1]))[:, 0].argmin(-1) == 0
@@ -269,7 +275,7 @@ class Shield:
         if age is not None:  # and its state of the partner leaves at most `agree_age` steps to guess
             alone &= age[:, 0].gather(1, partner[:, None])[:, 0] <= self.cfg.agree_age
         if not alone.any():
-            return score
+            return
         g = self.grid.shape[0]
         mine = per_other[:, 1:].scatter(2, partner[:, None, None].expand(-1, g, 1), math.inf).amin(-1)  # [M, G]
         theirs = self.partner_clearance(sub, partner[:, None], age)[:, 0]  # [M, G]
@@ -281,8 +287,7 @@ class Shield:
         own = 1 + torch.where(first, best // g, best % g)  # [M]: its half, a candidate index
         rows = alone.nonzero(as_tuple=True)[0]
         score[rows] = -math.inf
-        score[rows, own[rows]] = 3e6
-        return score
+        score[rows, own[rows]] = 0.0
 
     def _plan_score(self, d: Tensor) -> Tensor:
         """The score of each joint plan ``[..., G, G]`` (lower slot's action, higher slot's) from its
