@@ -431,9 +431,10 @@ def test_bad_link_and_shield_settings_exit_2(args, needle, capsys):
 def test_robustness_writes_its_grid(tmp_path, capsys):
     out = tmp_path / "rb"
     args = ["robustness", "--checkpoint", "rule", "--followers", "4", "--delays", "0", "1", "--losses", "0", "0.3"]
-    args += ["--episodes", "3", "--steps", "20", "--workers", "1", "--no-progress", "--out", str(out)]
+    args += ["--episodes", "3", "--steps", "20", "--workers", "1", "--no-progress", "--out", str(out), "--commands"]
     assert main(args) == 0
     doc = json.loads((out / "robustness.json").read_text())
+    assert doc["commands"] and "the station's commands" in (out / "robustness.md").read_text()
     cells = {(r["delay"], r["loss"], r["shielded"]) for r in doc["rows"]}
     assert len(doc["rows"]) == 8 and len(cells) == 8
     assert (out / "collision_heatmap.png").stat().st_size > 10_000
@@ -451,3 +452,47 @@ def test_jsbsim_flights_take_the_links_and_the_shield(tmp_path):
     linked = run_flight("rule", tmp_path / "b", cfg, seed=2, shield=ShieldConfig(), links=LinkConfig(delay=1, loss=0.3))
     assert linked["links"]["delay"] == 1 and 0.0 <= linked["shield_rate"] <= 1.0 and perfect["shield_rate"] == 0.0
     assert linked["mean_rho"] != perfect["mean_rho"] and math.isfinite(linked["reward"])
+
+
+def test_station_commands_show_the_leader_setpoints_as_flown_and_a_lost_copy_holds_the_last():
+    """With ``commands`` each follower has the leader's setpoints as they are flown, not a delay late
+    (across a one-step delay without disturbances it then sees the leader exactly); each copy is
+    lost as the links' seed says, and a lost one holds the last command received."""
+    sim = SimConfig(noise_xy=0.0, noise_psi=0.0, leader_noise=False)
+    sc = ScenarioConfig(min_followers=3, max_followers=3, leader="s_turns")
+    setpoints = [5, 8]  # s_6^e, s_9^e: the leader's roll and airspeed setpoints
+    seen = {}
+    for commands in (False, True):
+        env = FlockEnv(2, sim, sc, seed=2)
+        env.reset()
+        links = Links(LinkConfig(delay=1, commands=commands), seed=0)
+        links.reset(env.flock)
+        links.observe(env.flock)
+        lag = off = 0.0
+        for _ in range(40):
+            env.step(torch.zeros(2, 3, 2))
+            got, ref = links.observe(env.flock), env.observe()
+            lag = max(lag, float((got.s_e[..., setpoints] - ref.s_e[..., setpoints]).abs().max()))
+            off = max(off, float((got.s_e[..., :3] - ref.s_e[..., :3]).abs().max()))
+        seen[commands] = lag, off
+    assert seen[True][0] == 0.0 and seen[True][1] < 1e-3
+    # without: the leader's state is as exact (a step reckoned on its packet's setpoints), but its
+    # setpoints arrive a step late, at each of the S-turns' reversals
+    assert seen[False][0] > 0.05 and seen[False][1] < 1e-3
+
+    env = FlockEnv(2, sim, sc, seed=2)
+    env.reset()
+    b, n = 2, 3
+    links = Links(LinkConfig(delay=1, loss=0.5, commands=True), seed=4)
+    draws = torch.Generator().manual_seed(4)  # the links' draws, in their order: packets, then the copies
+    links.reset(env.flock)
+    held, expect = 0, links.recv_cmd.clone()
+    for _ in range(40):
+        env.step(torch.zeros(b, n, 2))
+        torch.rand(b, n, 1 + n, generator=draws)
+        lost = torch.rand(b, n, generator=draws) < 0.5
+        links.observe(env.flock)
+        expect = torch.where(lost[..., None], expect, env.flock.leader_command[:, None])
+        held += int((lost & (expect != env.flock.leader_command[:, None]).any(-1)).sum())
+        assert torch.equal(links.recv_cmd, expect)
+    assert held > 0  # some lost copies left an old command in place

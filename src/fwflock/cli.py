@@ -241,7 +241,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _describe(links) -> str:
-    return f"delay {links.delay} step(s), loss {links.loss:g}, position noise {links.position_noise:g} m"
+    commands = "; the station's commands to every follower" if links.commands else ""
+    return f"delay {links.delay} step(s), loss {links.loss:g}, position noise {links.position_noise:g} m{commands}"
 
 
 def _evaluation_args(args: argparse.Namespace) -> tuple[tuple[str, ...], Path | None]:
@@ -301,6 +302,10 @@ def _add_intent(p: argparse.ArgumentParser) -> None:
         "--intent", action=argparse.BooleanOptionalAction, default=True,
         help="packets carry the setpoints each follower chose (default: on)",
     )  # fmt: skip
+    p.add_argument(
+        "--commands", action="store_true",
+        help="the station sends the leader's commands to every follower as it flies them (default: off)",
+    )  # fmt: skip
 
 
 def _shield_config(args: argparse.Namespace):
@@ -328,6 +333,7 @@ def _link_config(args: argparse.Namespace):
         position_noise=args.position_noise,
         dead_reckoning=not args.no_dead_reckoning,
         intent=args.intent,
+        commands=args.commands,
     )
 
 
@@ -656,6 +662,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     md = robustness(
         args.out, args.checkpoint, args.followers, args.delays, args.losses, leaders, args.episodes, args.steps,
         args.seed, shield, args.workers, args.ray, progress=not args.no_progress, intent=args.intent,
+        commands=args.commands,
     )  # fmt: skip
     print(md.read_text())
     print(f"report: {md}\njson: {md.with_suffix('.json')}\nheatmap: {md.parent / 'collision_heatmap.png'}")

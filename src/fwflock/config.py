@@ -573,6 +573,13 @@ class LinkConfig:
     leader's carries its own, eq. 2), and dead reckoning flies those instead of holding roll and
     airspeed. On by default: behind the shield it leaves an eighth of the collision-steps that
     held setpoints do (docs/safety.md); off, packets carry states only."""
+    commands: bool = False
+    """The ground station sends each of the operator's commands to the whole squad as it sends it to
+    the leader, so that every follower receives it (unless its copy is lost, with probability
+    ``loss``; the last one received is held) when the leader starts to fly it, instead of a
+    ``delay`` later in the leader's own broadcast. The followers then see the leader's setpoints
+    (s_6^e, s_9^e) as they are flown, and dead reckoning flies them. Off by default: the paper's
+    leader broadcasts its state and setpoints, and the station talks to the leader alone."""
 
     @property
     def perfect(self) -> bool:
@@ -590,6 +597,7 @@ class LinkConfig:
         )  # fmt: skip
         _check(isinstance(self.dead_reckoning, bool), c, "dead_reckoning", "true or false", self.dead_reckoning)
         _check(isinstance(self.intent, bool), c, "intent", "true or false", self.intent)
+        _check(isinstance(self.commands, bool), c, "commands", "true or false", self.commands)
 
 
 GCS_BACKENDS = ("kinematic", "jsbsim")

@@ -43,7 +43,8 @@ def _links_text(links: LinkConfig | None) -> str | None:
     if links is None:
         return None
     noise = f", noise {links.position_noise:g} m" if links.position_noise > 0 else ""
-    return f"links: delay {links.delay} step(s), loss {100 * links.loss:g} %{noise}"
+    commands = ", commands to every follower" if links.commands else ""
+    return f"links: delay {links.delay} step(s), loss {100 * links.loss:g} %{noise}{commands}"
 
 
 class TokenBucket:

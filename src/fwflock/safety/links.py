@@ -16,6 +16,11 @@ take-off (:meth:`Links.reset`) the squad exchanges states once; until a link's f
 (``delay`` steps), or while later ones are lost, the receiver holds that exchange, as old as the
 time since the reset and with no intent in it.
 
+With ``LinkConfig.commands`` the station also sends each leader command to every follower, which
+receives it as the leader starts to fly it (each copy lost with probability ``loss``, the last one
+held): the followers see the leader's setpoints as flown, and dead reckoning flies the leader on
+its packet's setpoints for the step they were sent in and on the latest command after that.
+
 A follower knows its own state exactly. A follower that joins introduces itself: its first packet
 to each receiver arrives at once, and a new follower receives everyone's current broadcast. The
 randomness comes from the links' own generator, so a seed gives the same packets for every policy,
@@ -48,6 +53,7 @@ class Links:
         self.history: deque = deque(maxlen=self.cfg.delay + 1)
         self.recv: Tensor | None = None  # [B, N receivers, 1+N senders, 8]: state and intent as received
         self.recv_sp: Tensor | None = None  # [B, N, 2]: the leader's setpoints as received
+        self.recv_cmd: Tensor | None = None  # [B, N, 2]: the station's latest command as received (`commands`)
         self.member: Tensor | None = None  # [B, N]: who was in the squad at the last step
         self.age: Tensor | None = None  # [B, N, 1+N]: steps since each received value was measured
         self.intent_known: Tensor | None = None  # [B, N, 1+N]: its packet carries the sender's intent
@@ -76,6 +82,8 @@ class Links:
         b, n = flock.active.shape
         self.recv = truth[0][:, None].expand(b, n, -1, -1).clone()
         self.recv_sp = truth[1][:, None].expand(b, n, -1).clone()
+        self.recv_cmd = self.recv_sp.clone()
+        self.cmd_at = torch.zeros(b, n, dtype=torch.long)  # the step it was received at
         self.member = truth[2].clone()
         self.sent_at = torch.zeros(b, n, 1 + n, dtype=torch.long)  # all heard in the pre-flight exchange
         self.age = torch.zeros_like(self.sent_at)
@@ -136,6 +144,15 @@ class Links:
             self.intent_known = torch.where(lost, self.intent_known, intent_pkt)
         else:
             self.recv, self.recv_sp, self.sent_at, self.intent_known = pkt, pkt_sp, sent_at_pkt, intent_pkt
+        if cfg.commands:  # the station's copy of the command flown from now, to each follower
+            cmd_lost = torch.rand(b, n, generator=self.generator) < cfg.loss if cfg.loss > 0 else None
+            if cmd_lost is not None:
+                cmd_lost &= ~new_member
+                self.recv_cmd = torch.where(cmd_lost[..., None], self.recv_cmd, sp[:, None])
+                self.cmd_at = torch.where(cmd_lost, self.cmd_at, self.clock)
+            else:
+                self.recv_cmd = sp[:, None].expand(b, n, -1).clone()
+                self.cmd_at.fill_(self.clock)
         self.age = self.clock - self.sent_at
         self.member = active.clone()
         self.clock += 1
@@ -155,12 +172,19 @@ class Links:
         follower's own state exactly): ``flock.active`` for the next decision, or, in training, the
         followers that acted for s'."""
         v = self._view
-        return observe_received(self._own, v[:, :, 0], self.recv_sp, v[:, :, 1:], mask)
+        return observe_received(self._own, v[:, :, 0], self._leader_setpoint(), v[:, :, 1:], mask)
+
+    def _leader_setpoint(self) -> Tensor:
+        """``[B, N, 2]`` the latest leader setpoints each follower has: its leader packet's, or with
+        ``commands`` the station's command when that arrived later."""
+        if not self.cfg.commands:
+            return self.recv_sp
+        return torch.where((self.cmd_at > self.sent_at[:, :, 0])[..., None], self.recv_cmd, self.recv_sp)
 
     def _reckon(self) -> Tensor:
         """Every received state ``[B, N, 1+N, 6]`` carried forward by its age under eq. (1): the
-        leader flies its broadcast setpoints, a follower its sent intent (``intent``) or else its
-        roll and airspeed held."""
+        leader flies its broadcast setpoints (with ``commands``, after their step the station's latest
+        command), a follower its sent intent (``intent``) or else its roll and airspeed held."""
         state = self.recv[..., :6].clone()
         age = self.age.clamp(max=MAX_RECKONING)
         top = int(age.max()) if age.numel() else 0
@@ -170,6 +194,8 @@ class Links:
         setpoint[:, :, 0] = self.recv_sp  # the leader flies its broadcast setpoints
         eta = torch.zeros((*state.shape[:-1], 3), dtype=state.dtype)
         for k in range(top):
+            if k == 1 and self.cfg.commands:
+                setpoint[:, :, 0] = self._leader_setpoint()
             state = torch.where((age > k)[..., None], self.kinematics.step(state, setpoint, eta), state)
         return state
 

@@ -33,7 +33,9 @@ def _cell(spec: dict[str, Any]) -> dict[str, Any]:
     else:
         pol = load_policy(spec["policy"])
         ctrl, sim, reward = as_controller(pol.actor), pol.sim, pol.reward
-    links = LinkConfig(delay=spec["delay"], loss=spec["loss"], intent=spec["intent"])
+    links = LinkConfig(
+        delay=spec["delay"], loss=spec["loss"], intent=spec["intent"], commands=spec.get("commands", False)
+    )
     shield = ShieldConfig(**spec["shield"]) if spec["shield"] else None
     res = evaluate_policy(
         ctrl, spec["followers"], spec["episodes"], spec["steps"], spec["seed"], sim, reward,
@@ -146,9 +148,11 @@ def robustness(
     ray_address: str | None = None,
     progress: bool = True,
     intent: bool = True,
+    commands: bool = False,
 ) -> Path:
     """Fly the grid and write ``robustness.md``, ``robustness.json`` and ``collision_heatmap.png``;
-    ``intent``: packets carry the followers' chosen setpoints (:class:`~fwflock.config.LinkConfig`)."""
+    ``intent``: packets carry the followers' chosen setpoints, ``commands``: the station sends the
+    leader's commands to the followers (:class:`~fwflock.config.LinkConfig`)."""
     for d, loss in itertools.product(delays, losses):
         LinkConfig(delay=d, loss=loss)  # one line naming the field for a bad value, before any work
     shield = shield or ShieldConfig()
@@ -165,6 +169,7 @@ def robustness(
             "steps": steps,
             "seed": seed,
             "intent": intent,
+            "commands": commands,
             "shield": dataclasses.asdict(shield) if sh else None,
         }
         for p, sh, leader, n, d, loss in itertools.product(policies, (False, True), leaders, followers, delays, losses)
@@ -172,7 +177,9 @@ def robustness(
     rows = _run(specs, workers, ray_address, progress)
     md = [
         f"# Robustness: {episodes} flocks x {steps} steps per cell, seed {seed}; shield margin {shield.margin:g} m, "
-        f"horizon {shield.horizon:g} s; dead reckoning on received states" + (" and sent intents" if intent else ""),
+        f"horizon {shield.horizon:g} s; dead reckoning on received states"
+        + (" and sent intents" if intent else "")
+        + ("; the station's commands sent to every follower" if commands else ""),
         "",
     ]
     for title, metric, digits in (
@@ -184,7 +191,8 @@ def robustness(
         md += [f"## {title}", "", _table(rows, metric, digits), ""]
     (out / "robustness.md").write_text("\n".join(md))
     doc = {
-        "episodes": episodes, "steps": steps, "seed": seed, "intent": intent, "shield": dataclasses.asdict(shield),
+        "episodes": episodes, "steps": steps, "seed": seed, "intent": intent, "commands": commands,
+        "shield": dataclasses.asdict(shield),
         "rows": rows,
     }  # fmt: skip
     (out / "robustness.json").write_text(json.dumps(doc, indent=2))
