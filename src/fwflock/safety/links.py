@@ -54,6 +54,7 @@ class Links:
         self.recv: Tensor | None = None  # [B, N receivers, 1+N senders, 8]: state and intent as received
         self.recv_sp: Tensor | None = None  # [B, N, 2]: the leader's setpoints as received
         self.recv_cmd: Tensor | None = None  # [B, N, 2]: the station's latest command as received (`commands`)
+        self.cmd_at: Tensor | None = None  # [B, N]: the step each follower received that command at
         self.member: Tensor | None = None  # [B, N]: who was in the squad at the last step
         self.age: Tensor | None = None  # [B, N, 1+N]: steps since each received value was measured
         self.intent_known: Tensor | None = None  # [B, N, 1+N]: its packet carries the sender's intent
@@ -83,7 +84,7 @@ class Links:
         self.recv = truth[0][:, None].expand(b, n, -1, -1).clone()
         self.recv_sp = truth[1][:, None].expand(b, n, -1).clone()
         self.recv_cmd = self.recv_sp.clone()
-        self.cmd_at = torch.zeros(b, n, dtype=torch.long)  # the step it was received at
+        self.cmd_at = torch.zeros(b, n, dtype=torch.long)
         self.member = truth[2].clone()
         self.sent_at = torch.zeros(b, n, 1 + n, dtype=torch.long)  # all heard in the pre-flight exchange
         self.age = torch.zeros_like(self.sent_at)
