@@ -146,14 +146,11 @@ class Links:
         else:
             self.recv, self.recv_sp, self.sent_at, self.intent_known = pkt, pkt_sp, sent_at_pkt, intent_pkt
         if cfg.commands:  # the station's copy of the command flown from now, to each follower
-            cmd_lost = torch.rand(b, n, generator=self.generator) < cfg.loss if cfg.loss > 0 else None
-            if cmd_lost is not None:
-                cmd_lost &= ~new_member
-                self.recv_cmd = torch.where(cmd_lost[..., None], self.recv_cmd, sp[:, None])
-                self.cmd_at = torch.where(cmd_lost, self.cmd_at, self.clock)
-            else:
-                self.recv_cmd = sp[:, None].expand(b, n, -1).clone()
-                self.cmd_at.fill_(self.clock)
+            got = torch.ones(b, n, dtype=torch.bool)
+            if cfg.loss > 0:
+                got = (torch.rand(b, n, generator=self.generator) >= cfg.loss) | new_member
+            self.recv_cmd = torch.where(got[..., None], sp[:, None], self.recv_cmd)
+            self.cmd_at = torch.where(got, self.clock, self.cmd_at)
         self.age = self.clock - self.sent_at
         self.member = active.clone()
         self.clock += 1

@@ -33,9 +33,7 @@ def _cell(spec: dict[str, Any]) -> dict[str, Any]:
     else:
         pol = load_policy(spec["policy"])
         ctrl, sim, reward = as_controller(pol.actor), pol.sim, pol.reward
-    links = LinkConfig(
-        delay=spec["delay"], loss=spec["loss"], intent=spec["intent"], commands=spec.get("commands", False)
-    )
+    links = LinkConfig(delay=spec["delay"], loss=spec["loss"], intent=spec["intent"], commands=spec["commands"])
     shield = ShieldConfig(**spec["shield"]) if spec["shield"] else None
     res = evaluate_policy(
         ctrl, spec["followers"], spec["episodes"], spec["steps"], spec["seed"], sim, reward,
