@@ -9,6 +9,7 @@ import dataclasses
 import itertools
 import math
 
+import pytest
 import torch
 
 from fwflock.config import NetConfig, RewardConfig, ScenarioConfig, SimConfig
@@ -37,6 +38,7 @@ def _constant(a_r: float, a_v: float):
     return act
 
 
+@pytest.mark.slow  # about 3 minutes of training on two cores
 def test_short_run_learns_a_state_dependent_policy(tmp_path):
     cfg = dataclasses.replace(PRESETS["scaled"], **SHORT)
     scenario = ScenarioConfig(min_followers=3, max_followers=4)
