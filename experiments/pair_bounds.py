@@ -1,9 +1,12 @@
 """How close two followers must come, whatever they do: bounds for one pair of one flock.
 
-The pair's states are the flock's at the reset. From them, under eq. (1) without disturbance, each follower flies every
-plan of ``--plan`` actions from the shield's 3 x 3 grid over the action box (eqs. 4-5; -a_r, 0, +a_r
-with -a_v, 0, +a_v), then holds its last setpoints, for ``--steps`` decision steps; the distance is
-taken at the end of each step, where the evaluation counts collisions. The report gives:
+The pair's states are the flock's at the reset, or with ``--at`` each one's view of the two at those
+decision steps of a flight (the policy of ``--checkpoint``, with ``--shield`` behind the default
+shield, through the links of ``--delay``/``--loss``). From them, under eq. (1) without disturbance,
+each follower flies every plan of ``--plan`` actions from the shield's 3 x 3 grid over the action
+box (eqs. 4-5; -a_r, 0, +a_r with -a_v, 0, +a_v), then holds its last setpoints, for ``--steps``
+decision steps; the distance is taken at the end of each step, where the evaluation counts
+collisions. The report gives:
 
 - the best joint plan: the widest closest approach any two plans reach together, an upper bound on
   what any pair of controllers could do (coordinated and omniscient, disturbances aside);
@@ -14,6 +17,8 @@ taken at the end of each step, where the evaluation counts collisions. The repor
 Usage::
 
     python experiments/pair_bounds.py --followers 20 --episodes 200 --seed 61000 --flock 108 --pair 6 9
+    python experiments/pair_bounds.py --checkpoint lstm --followers 20 --seed 61000 --leader s_turns \
+        --flock 26 --pair 0 1 --at 26 27 28 --shield --delay 1 --loss 0.1
 """
 
 from __future__ import annotations
@@ -24,7 +29,8 @@ import sys
 
 import torch
 
-from fwflock.config import ConfigError, ScenarioConfig
+from fwflock.config import ConfigError, LinkConfig, ScenarioConfig, ShieldConfig
+from fwflock.eval.evaluate import as_controller, evaluate_policy
 from fwflock.eval.policy import load_policy
 from fwflock.mdp.env import FlockEnv
 from fwflock.sim.kinematics import FixedWingKinematics, action_bounds, action_to_setpoint
@@ -69,6 +75,36 @@ def bounds(sim, s_i: torch.Tensor, s_j: torch.Tensor, plan: int, steps: int) -> 
     return out
 
 
+def views(pol, args, links: LinkConfig | None) -> tuple[dict[int, tuple[torch.Tensor, torch.Tensor]], list]:
+    """Fly the whole evaluation batch (180 steps, so that the flocks are those of ``compare``) and
+    keep, at each step of ``args.at``, follower i's and j's states of the pair in their own frames
+    (its own and the other's as received, eqs. 2-3): ``{step: (view of i, view of j)}``, each
+    ``[2, 6]`` (itself, the other), and the pair's collision events."""
+    act, step, seen = as_controller(pol.actor), [0], {}
+    i, j = args.pair
+
+    def frame(obs, me: int, other: int) -> torch.Tensor:
+        s_e, s_o = obs.s_e[args.flock, me], obs.s_o[args.flock, me]
+        o = s_o[[k for k in range(args.followers) if k != me].index(other)]  # its s^o row (eq. 3)
+        zero = torch.zeros(())
+        own = torch.stack((zero, zero, zero, s_e[3], s_e[6], zero))
+        return torch.stack((own, torch.cat((o[:5], zero[None]))))
+
+    def record(obs):
+        if step[0] in args.at:
+            seen[step[0]] = (frame(obs, i, j), frame(obs, j, i))
+        step[0] += 1
+        return act(obs)
+
+    found: list = []
+    shield = ShieldConfig() if args.shield else None
+    evaluate_policy(
+        record, args.followers, args.episodes, 180, args.seed, pol.sim, pol.reward, leader=args.leader,
+        shield=shield, links=links, events=found,
+    )  # fmt: skip
+    return seen, [e for e in found if e.flock == args.flock and set(e.pair) == {i, j}]
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--checkpoint", default="semp", help="whose SimConfig flies the flock (default: semp)")
@@ -80,6 +116,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--pair", type=int, nargs=2, required=True, metavar=("I", "J"))
     p.add_argument("--plan", type=int, default=2, help="actions per plan, 1..3 (then held)")
     p.add_argument("--steps", type=int, default=6, help="decision steps flown")
+    p.add_argument("--at", type=int, nargs="+", help="decision steps of a flight to start from (default: the reset)")
+    p.add_argument("--shield", action="store_true", help="with --at: the flight is behind the default shield")
+    p.add_argument("--delay", type=int, default=0, help="with --at: the flight's link delay [steps]")
+    p.add_argument("--loss", type=float, default=0.0, help="with --at: the flight's packet loss probability")
+    p.add_argument(
+        "--commands", action=argparse.BooleanOptionalAction, default=True,
+        help="with --at: the station sends the leader's commands to every follower (LinkConfig; default: on)",
+    )  # fmt: skip
     args = p.parse_args(argv)
     try:
         if not 0 <= args.flock < args.episodes:
@@ -88,6 +132,9 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError(f"--pair must be two different followers in 0..{args.followers - 1} (got {args.pair})")
         if not 1 <= args.plan <= 3 or not args.plan <= args.steps <= 60:
             raise ConfigError(f"--plan must be in 1..3 and --steps in plan..60 (got {args.plan}, {args.steps})")
+        if args.at and not all(0 <= t < 180 for t in args.at):
+            raise ConfigError(f"--at must be decision steps in 0..179 (got {args.at})")
+        links = LinkConfig(delay=args.delay, loss=args.loss, commands=args.commands)
         pol = load_policy(args.checkpoint)
         sc = dataclasses.replace(
             ScenarioConfig(), min_followers=args.followers, max_followers=args.followers, leader=args.leader
@@ -96,8 +143,10 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    env.reset()
     i, j = args.pair
+    if args.at:
+        return _report_flight(pol, args, links)
+    env.reset()
     state = env.flock.state[args.flock]
     r = bounds(pol.sim, state[1 + i], state[1 + j], args.plan, args.steps)
     print(
@@ -112,6 +161,40 @@ def main(argv: list[str] | None = None) -> int:
             f"| {length} action(s), then held | {r[f'joint_{length}']:.2f} | {r[f'guarantee_i_{length}']:.2f} | "
             f"{r[f'guarantee_j_{length}']:.2f} | {r[f'both_maxmin_{length}']:.2f} |"
         )
+    return 0
+
+
+def _report_flight(pol, args, links: LinkConfig) -> int:
+    """The ``--at`` report: the bounds from each follower's view at each step asked for."""
+    i, j = args.pair
+    seen, met = views(pol, args, None if links.perfect else links)
+    flight = (
+        f"{args.checkpoint}" + (" behind the shield" if args.shield else "")
+        + ("" if links.perfect else f", links delay {links.delay} step(s), loss {links.loss:g}"
+           + (", the station's commands" if links.commands else ", the leader's relay"))
+    )  # fmt: skip
+    print(
+        f"# flock {args.flock} of {args.episodes}, n = {args.followers}, seed {args.seed}, leader {args.leader}, "
+        f"{flight}; followers {i} and {j}, each from its own view at the decision; eq. (1) without disturbance, "
+        f"{args.steps} steps, distances at the end of each step\n"
+    )
+    if met:
+        print("The pair met: " + ", ".join(f"step {e.step} ({e.distance:.2f} m)" for e in met) + "\n")
+    print(
+        f"| step | plans | distance [m] | closing [m/s] | best joint [m] | guarantee of {i} [m] | "
+        f"guarantee of {j} [m] | both fly their max-min [m] |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for t in sorted(seen):
+        (own_i, other_i), (own_j, other_j) = seen[t]
+        ri = bounds(pol.sim, own_i, other_i, args.plan, args.steps)  # i's view
+        rj = bounds(pol.sim, own_j, other_j, args.plan, args.steps)  # j's view: i is "j" there
+        for length in sorted({args.plan, 1}, reverse=True):
+            print(
+                f"| {t} | {length} action(s), then held | {ri['distance']:.2f} | {ri['closing_speed']:.1f} | "
+                f"{ri[f'joint_{length}']:.2f} | {ri[f'guarantee_i_{length}']:.2f} | "
+                f"{rj[f'guarantee_i_{length}']:.2f} | {ri[f'both_maxmin_{length}']:.2f} |"
+            )
     return 0
 
 

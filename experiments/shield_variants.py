@@ -131,6 +131,10 @@ def main(argv: list[str] | None = None) -> int:
         "--intent", action=argparse.BooleanOptionalAction, default=True,
         help="packets carry the sender's chosen setpoints (LinkConfig; default: on)",
     )  # fmt: skip
+    p.add_argument(
+        "--commands", action=argparse.BooleanOptionalAction, default=True,
+        help="the station sends the leader's commands to every follower (LinkConfig; default: on)",
+    )  # fmt: skip
     p.add_argument("--pick", type=int, nargs="+", help="only these variants (0-based rows of the table)")
     p.add_argument(
         "--events", action="store_true",
@@ -141,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.followers < 2 or args.episodes < 1:
             raise ConfigError("--followers must be >= 2 and --episodes >= 1")
-        links = LinkConfig(delay=args.delay, loss=args.loss, intent=args.intent)
+        links = LinkConfig(delay=args.delay, loss=args.loss, intent=args.intent, commands=args.commands)
         torch.set_num_threads(1)
         if args.pick and not all(0 <= k < len(VARIANTS) for k in args.pick):
             raise ConfigError(f"--pick must be rows 0..{len(VARIANTS) - 1} (got {args.pick})")
@@ -156,6 +160,7 @@ def main(argv: list[str] | None = None) -> int:
         f"leader {args.leader}, "
         f"links: delay {args.delay} step(s), loss {args.loss:g}, dead reckoning"
         + (" on sent intents" if args.intent else " on held roll and airspeed")
+        + (", the station's commands to every follower" if args.commands else "")
     )
     text = table(rows, head)
     print(text)

@@ -395,7 +395,7 @@ def test_collision_events_are_the_pair_collisions_counted():
     n, steps = 12, 60
     kw = dict(episodes=20, steps=steps, seed=77, sim=pol.sim, scenario=ScenarioConfig(init_radius_min=20))
     found = []
-    res = evaluate_policy(pol.actor, n, links=LinkConfig(delay=1, loss=0.1), events=found, **kw)
+    res = evaluate_policy(pol.actor, n, links=LinkConfig(delay=1, loss=0.1, commands=False), events=found, **kw)
     assert found, "this close squad collides without the shield"
     per_flock = Counter(e.flock for e in found)
     pairs = steps * n * (n - 1) // 2

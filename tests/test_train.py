@@ -417,6 +417,9 @@ def test_training_through_imperfect_links_learns_from_what_was_received_and_resu
     saved = st.to_json()
     saved["links"] = {k: v for k, v in saved["links"].items() if k != "intent"}  # a run from before intents
     assert Settings.from_json(saved).links == dataclasses.replace(links, intent=False)
+    saved["links"].pop("commands")  # and from before the station's commands: the leader's relay
+    assert links.commands  # on by default
+    assert Settings.from_json(saved).links == dataclasses.replace(links, intent=False, commands=False)
 
     full, part = tmp_path / "full", tmp_path / "part"
     Trainer.create(st, full, progress=False).train()

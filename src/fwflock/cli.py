@@ -303,8 +303,9 @@ def _add_intent(p: argparse.ArgumentParser) -> None:
         help="packets carry the setpoints each follower chose (default: on)",
     )  # fmt: skip
     p.add_argument(
-        "--commands", action="store_true",
-        help="the station sends the leader's commands to every follower as it flies them (default: off)",
+        "--commands", action=argparse.BooleanOptionalAction, default=True,
+        help="the station sends the leader's commands to every follower as it flies them (default: on; "
+        "--no-commands: the paper's relay, the followers hear them in the leader's broadcast)",
     )  # fmt: skip
 
 

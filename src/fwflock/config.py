@@ -573,13 +573,15 @@ class LinkConfig:
     leader's carries its own, eq. 2), and dead reckoning flies those instead of holding roll and
     airspeed. On by default: behind the shield it leaves an eighth of the collision-steps that
     held setpoints do (docs/safety.md); off, packets carry states only."""
-    commands: bool = False
+    commands: bool = True
     """The ground station sends each of the operator's commands to the whole squad as it sends it to
     the leader, so that every follower receives it (unless its copy is lost, with probability
     ``loss``; the last one received is held) when the leader starts to fly it, instead of a
     ``delay`` later in the leader's own broadcast. The followers then see the leader's setpoints
-    (s_6^e, s_9^e) as they are flown, and dead reckoning flies them. Off by default: the paper's
-    leader broadcasts its state and setpoints, and the station talks to the leader alone."""
+    (s_6^e, s_9^e) as they are flown, and dead reckoning flies them. On by default: a station that
+    watches the squad has a link to every follower (fwflock's own does), and through 1 s of delay
+    it halves what the links cost (docs/safety.md). Off, the paper's relay: the station talks to the
+    leader alone, and the followers hear each command in the leader's broadcast."""
 
     @property
     def perfect(self) -> bool:

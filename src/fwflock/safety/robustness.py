@@ -146,7 +146,7 @@ def robustness(
     ray_address: str | None = None,
     progress: bool = True,
     intent: bool = True,
-    commands: bool = False,
+    commands: bool = True,
 ) -> Path:
     """Fly the grid and write ``robustness.md``, ``robustness.json`` and ``collision_heatmap.png``;
     ``intent``: packets carry the followers' chosen setpoints, ``commands``: the station sends the

@@ -157,7 +157,8 @@ class Settings:
             reward=RewardConfig(**d["reward"]),
             net=net_config_from_json(d["net"]),
             device=d.get("device", "cpu"),
-            # runs saved before links existed had perfect ones, and before intents, packets without them
-            links=LinkConfig(**{"intent": False, **d["links"]}) if "links" in d else LinkConfig(),
+            # runs saved before links existed had perfect ones; before intents, packets without them; and
+            # before the station's commands, the leader's relay
+            links=LinkConfig(**{"intent": False, "commands": False, **d["links"]}) if "links" in d else LinkConfig(),
             init=d.get("init", ""),
         )
