@@ -50,6 +50,9 @@ VARIANTS: list[tuple[str, dict | None]] = [
     ("react agreed, doubting only the coming step", {"react": "agreed", "doubt": "step"}),
     ("react agreed on any state (agree_age 30)", {"react": "agreed", "agree_age": 30}),
     ("react agreed on any state, doubting only the coming step", {"react": "agreed", "agree_age": 30, "doubt": "step"}),
+    ("react fallback, margin 10 m", {"margin": 10.0}),
+    ("react fallback, margin 12 m", {"margin": 12.0}),
+    ("react fallback, horizon 6 s", {"horizon": 6.0}),
 ]
 
 
