@@ -33,6 +33,7 @@ from fwflock.config import ConfigError, LinkConfig, ScenarioConfig, ShieldConfig
 from fwflock.eval.evaluate import as_controller, evaluate_policy
 from fwflock.eval.policy import load_policy
 from fwflock.mdp.env import FlockEnv
+from fwflock.safety.shield import _others, _own  # the shield's own view of the states it received
 from fwflock.sim.kinematics import FixedWingKinematics, action_bounds, action_to_setpoint
 
 
@@ -84,11 +85,8 @@ def views(pol, args, links: LinkConfig | None) -> tuple[dict[int, tuple[torch.Te
     i, j = args.pair
 
     def frame(obs, me: int, other: int) -> torch.Tensor:
-        s_e, s_o = obs.s_e[args.flock, me], obs.s_o[args.flock, me]
-        o = s_o[[k for k in range(args.followers) if k != me].index(other)]  # its s^o row (eq. 3)
-        zero = torch.zeros(())
-        own = torch.stack((zero, zero, zero, s_e[3], s_e[6], zero))
-        return torch.stack((own, torch.cat((o[:5], zero[None]))))
+        row = [k for k in range(args.followers) if k != me].index(other)  # its s^o row (eq. 3)
+        return torch.stack((_own(obs)[args.flock, me], _others(obs, pol.sim)[args.flock, me, row]))
 
     def record(obs):
         if step[0] in args.at:
