@@ -635,9 +635,18 @@ class GcsConfig:
     message_burst: int = 40
     """Messages a client may send at once before the rate limit applies."""
     max_clients: int = 8
-    """Pages connected at once; more are refused."""
+    """Pages connected at once. A new page past it replaces the longest-idle page that does not
+    hold the stick, so the holder and a new page always get in."""
     record_steps: int = 36_000
     """Decision steps kept for the download (10 h at 1 s); older ones are dropped."""
+    stick_timeout: float = 3.0
+    """Wall-clock seconds with nobody holding the stick, or with the holder's page silent, before the
+    leader falls back to the safe command: wings level at mid airspeed [s]."""
+    handshake_timeout: float = 10.0
+    """Wall-clock seconds a new connection may take to send its request before it is closed [s]."""
+    max_catch_up_steps: int = 10
+    """Decision steps the engine flies back to back to make up simulated time after a stall; a longer
+    stall is dropped, counted and shown to every page."""
 
     def __post_init__(self) -> None:
         c = "GcsConfig"
@@ -657,13 +666,19 @@ class GcsConfig:
             self.roll_step_deg,
         )  # fmt: skip
         _check(_finite(self.speed_step) and 0 < self.speed_step <= 6, c, "speed_step", "in (0, 6]", self.speed_step)
-        for name, lo in (("max_message_bytes", 64), ("message_burst", 1), ("max_clients", 1), ("record_steps", 1)):
+        for name, lo in (
+            ("max_message_bytes", 64), ("message_burst", 1), ("max_clients", 2), ("record_steps", 1),
+            ("max_catch_up_steps", 0),
+        ):  # fmt: skip
             v = getattr(self, name)
             _check(isinstance(v, int) and v >= lo, c, name, f"an integer >= {lo}", v)
         _check(
             _finite(self.max_messages_per_s) and self.max_messages_per_s > 0, c, "max_messages_per_s", "> 0",
             self.max_messages_per_s,
         )  # fmt: skip
+        for name, hi in (("stick_timeout", 600.0), ("handshake_timeout", 600.0)):
+            v = getattr(self, name)
+            _check(_finite(v) and 0 < v <= hi, c, name, f"in (0, {hi:g}] s", v)
 
 
 ACTIVATIONS = ("relu", "tanh", "elu", "sigmoid", "identity")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import contextlib
-import csv
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,13 +60,21 @@ class Flight:
     def write_csv(self, path: str | Path | TextIO) -> None:
         """One row per UAV per step: ``step, uav, role, active, x, y, psi, phi, v``, to a file or text stream."""
         with contextlib.nullcontext(path) if hasattr(path, "write") else open(path, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["step", "uav", "role", "active", "x", "y", "psi", "phi", "v"])
+            fh.write(CSV_HEADER)
             for t in range(self.states.shape[0]):
-                for u in range(self.states.shape[1]):
-                    role = "leader" if u == 0 else "follower"
-                    act = 1 if u == 0 else int(self.active[t, u - 1])
-                    w.writerow([t, u, role, act, *(f"{val:.6g}" for val in self.states[t, u])])
+                fh.write(csv_step(t, self.states[t], self.active[t]))
+
+
+CSV_HEADER = "step,uav,role,active,x,y,psi,phi,v\r\n"
+"""The header of :meth:`Flight.write_csv` (CSV's own CRLF line ends)."""
+
+
+def csv_step(t: int, states: np.ndarray, active: np.ndarray) -> str:
+    """The rows of step ``t`` in :meth:`Flight.write_csv`'s format: ``states`` ``[1+N, 5]``, ``active`` ``[N]``."""
+    rows = [f"{t},0,leader,1,{','.join(f'{v:.6g}' for v in states[0])}\r\n"]
+    for u in range(1, states.shape[0]):
+        rows.append(f"{t},{u},follower,{int(active[u - 1])},{','.join(f'{v:.6g}' for v in states[u])}\r\n")
+    return "".join(rows)
 
 
 def fly(env: FlockEnv, controller: Controller, steps: int, **reset_kwargs) -> Flight:

@@ -15,7 +15,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 import time
+from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -23,8 +26,9 @@ import torch
 
 from fwflock.config import ConfigError, GcsConfig, HighFiConfig, LinkConfig, ScenarioConfig, ShieldConfig, SimConfig
 from fwflock.eval.policy import decide_each, follower_actor
-from fwflock.eval.rollout import Flight
+from fwflock.eval.rollout import CSV_HEADER, Flight, csv_step
 from fwflock.eval.squad import flight_summary
+from fwflock.gcs.record import Recorder
 from fwflock.mdp.observation import observe
 from fwflock.mdp.reward import compute_reward
 from fwflock.safety.links import Links
@@ -117,6 +121,12 @@ class LiveFlight:
         shield: the separation shield between the controller and the followers (None: off).
         links: the radio links the followers observe through (None or perfect: the truth); seeded
             with ``seed``.
+        record: a folder to append every flight to as it flies (:class:`~fwflock.gcs.record.Recorder`;
+            None: kept in memory only).
+
+    Thread safety: one thread at a time may fly, command or reset the flight; :meth:`flight`,
+    :meth:`summary` and :meth:`csv_chunks` may run in any other thread at the same time. They read a
+    snapshot of the record taken under :attr:`lock`.
     """
 
     def __init__(
@@ -127,8 +137,11 @@ class LiveFlight:
         seed: int = 0,
         shield: ShieldConfig | None = None,
         links: LinkConfig | None = None,
+        record: str | Path | None = None,
     ) -> None:
         self.cfg, self.highfi, self.seed = cfg or GcsConfig(), highfi or HighFiConfig(), seed
+        self.lock = threading.Lock()
+        self.recorder = Recorder(record) if record is not None else None
         self.shield_cfg = shield
         self.link_cfg = links if links is not None and not links.perfect else None
         self.set_controller(checkpoint)
@@ -146,7 +159,10 @@ class LiveFlight:
 
     def reset(self) -> None:
         """Start over: the leader at the origin heading east, wings level at mid airspeed, and
-        ``cfg.followers`` followers spawned around it."""
+        ``cfg.followers`` followers spawned around it. The recorder ends the flight before and
+        starts a new one."""
+        if hasattr(self, "_states"):
+            self.finish()
         n = self.cfg.max_followers
         self.generator = torch.Generator().manual_seed(self.seed)
         if self.cfg.backend == "jsbsim":
@@ -162,16 +178,28 @@ class LiveFlight:
         self.t = 0
         self.step_s: list[float] = []
         now = self.squad.states()
-        self._states, self._active = [now[:, :5].numpy()], [self.active.numpy().copy()]
-        self._reward: list[np.ndarray] = []
-        self._collided: list[np.ndarray] = []
+        with self.lock:
+            self._states, self._active = [now[:, :5].numpy()], [self.active.numpy().copy()]
+            self._reward: list[np.ndarray] = []
+            self._collided: list[np.ndarray] = []
+            self._text: list[str] = []  # the CSV rows of every recorded step but the last (which may change)
+            self._first = 0  # the step number of _states[0]
         self.shielded: list[int] = []  # the followers the shield overrode in the last step
         self.shield_steps = 0
         self.follower_steps = 0
         self.radio = Links(self.link_cfg, seed=self.seed) if self.link_cfg is not None else None
         self.flown_sp = self.squad.states()[:, [3, 4]].clone()  # what the links' intents carry
+        if self.recorder is not None:
+            self.recorder.start()
         for _ in range(self.cfg.followers):
             self.join()
+
+    def finish(self) -> None:
+        """End the recorded flight on disk: its last step, then ``summary.json`` (no-op without a recorder)."""
+        if self.recorder is not None:
+            with self.lock:
+                last = csv_step(self._first + len(self._states) - 1, self._states[-1], self._active[-1])
+            self.recorder.finish(last, self.summary())
 
     @property
     def n_followers(self) -> int:
@@ -212,8 +240,9 @@ class LiveFlight:
 
     def _amend_last_row(self) -> None:
         """A join or leave between steps shows in the state recorded at the current step."""
-        self._states[-1] = self.squad.states()[:, :5].numpy()
-        self._active[-1] = self.active.numpy().copy()
+        states, active = self.squad.states()[:, :5].numpy(), self.active.numpy().copy()
+        with self.lock:
+            self._states[-1], self._active[-1] = states, active
 
     def set_command(self, roll: float | None = None, airspeed: float | None = None) -> None:
         """The operator's roll [rad] and airspeed [m/s] setpoints for the leader, from the next step."""
@@ -264,13 +293,24 @@ class LiveFlight:
         del self.step_s[:-200]
 
     def _record(self, new: torch.Tensor, reward: np.ndarray, collided: np.ndarray) -> None:
-        self._states.append(new[:, :5].numpy())
-        self._active.append(self.active.numpy().copy())
-        self._reward.append(np.where(self._active[-2], reward, 0.0))
-        self._collided.append(collided & self._active[-2])
-        extra = len(self._reward) - self.cfg.record_steps
-        if extra > 0:  # keep the newest record_steps steps
-            del self._states[:extra], self._active[:extra], self._reward[:extra], self._collided[:extra]
+        done = csv_step(self.t - 1, self._states[-1], self._active[-1])  # the step before is final now
+        if self.recorder is not None:
+            self.recorder.write(done)
+        with self.lock:
+            self._text.append(done)
+            self._states.append(new[:, :5].numpy())
+            self._active.append(self.active.numpy().copy())
+            self._reward.append(np.where(self._active[-2], reward, 0.0))
+            self._collided.append(collided & self._active[-2])
+            extra = len(self._reward) - self.cfg.record_steps
+            if extra > 0:  # keep the newest record_steps steps
+                del self._states[:extra], self._active[:extra], self._reward[:extra], self._collided[:extra]
+                del self._text[:extra]
+                self._first += extra
+
+    def _snapshot(self) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+        with self.lock:
+            return list(self._states), list(self._active), list(self._reward), list(self._collided)
 
     # --- what the page and the download see ------------------------------------------------------
     def positions(self) -> np.ndarray:
@@ -279,16 +319,30 @@ class LiveFlight:
 
     def flight(self) -> Flight:
         """The recorded flight since the last reset (the newest ``record_steps`` steps)."""
+        states, active, reward, collided = self._snapshot()
         return Flight(
-            states=np.stack(self._states),
-            active=np.stack(self._active),
-            reward=np.stack(self._reward) if self._reward else np.zeros((0, self.cfg.max_followers)),
-            collided=np.stack(self._collided) if self._collided else np.zeros((0, self.cfg.max_followers), bool),
+            states=np.stack(states),
+            active=np.stack(active),
+            reward=np.stack(reward) if reward else np.zeros((0, self.cfg.max_followers)),
+            collided=np.stack(collided) if collided else np.zeros((0, self.cfg.max_followers), bool),
         )
 
+    def csv_chunks(self, steps_per_chunk: int = 500) -> Iterator[str]:
+        """``trajectory.csv`` of :meth:`flight` in chunks of ``steps_per_chunk`` steps. Each step's rows
+        are formatted once, when the step is final. The bytes are ``flight().write_csv``'s, except that
+        past ``record_steps`` the steps keep their numbers since the reset."""
+        with self.lock:
+            text = list(self._text)
+            last = csv_step(self._first + len(self._states) - 1, self._states[-1], self._active[-1])
+        yield CSV_HEADER
+        for i in range(0, len(text), steps_per_chunk):
+            yield "".join(text[i : i + steps_per_chunk])
+        yield last
+
     def summary(self) -> dict[str, Any]:
-        """``summary.json``: the squad test's summary of the recorded flight, and what flew it."""
-        return {
+        """``summary.json``: the squad test's summary of the recorded flight, and what flew it (JSON-safe:
+        non-finite numbers are None)."""
+        return _plain({
             "controller": self.controller,
             "checkpoint": self.checkpoint,
             "backend": self.cfg.backend,
@@ -299,7 +353,20 @@ class LiveFlight:
             "shield_rate": self.shield_steps / max(1, self.follower_steps),
             "links": dataclasses.asdict(self.link_cfg) if self.link_cfg is not None else None,
             **flight_summary(self.flight(), self.reward_cfg),
-        }
+        })  # fmt: skip
+
+
+def _plain(x: Any) -> Any:
+    """JSON-safe: non-finite floats become None, numpy scalars Python numbers."""
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
 
 
 __all__ = ["CONTROLLERS", "JSBSimSquad", "KinematicSquad", "LiveFlight"]
