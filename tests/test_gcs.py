@@ -12,12 +12,27 @@ from starlette.websockets import WebSocketDisconnect
 
 from fwflock.cli import main
 from fwflock.config import ConfigError, GcsConfig, ScenarioConfig
+from fwflock.eval.rollout import csv_step
+from fwflock.gcs.access import Access
 from fwflock.gcs.live import LiveFlight
 from fwflock.gcs.server import create_app
+
+TOKEN = "t" * 43
+ORIGIN = "http://testserver"  # the TestClient's own origin
+ACCESS = Access.for_server("testserver", 80, TOKEN, allow_origins=[ORIGIN])
 
 
 def _flight(**kw) -> LiveFlight:
     return LiveFlight(kw.pop("checkpoint", "rule"), GcsConfig(**{"followers": 3, **kw}), seed=1)
+
+
+def _message(ws, kind: str, where=lambda m: True, limit=400) -> dict:
+    """The next message of type ``kind`` that satisfies ``where``."""
+    for _ in range(limit):
+        m = ws.receive_json()
+        if m["type"] == kind and where(m):
+            return m
+    raise AssertionError(f"no {kind} message")
 
 
 def _state(ws, where=lambda m: True, limit=400):
@@ -85,10 +100,17 @@ def test_the_policy_flies_each_follower_from_its_own_view():
     assert s["mean_rho"] < 120.0 and s["collisions"] == 0, s  # rule: ~65 m; the policy ~70-80 m
 
 
+def _client(flight: LiveFlight, **headers) -> TestClient:
+    """A TestClient that passes the station's checks: its own Origin and the token (a header set to
+    None is left out)."""
+    given = {"origin": ORIGIN, "authorization": f"token {TOKEN}", **headers}
+    return TestClient(create_app(flight, access=ACCESS), headers={k: v for k, v in given.items() if v is not None})
+
+
 @pytest.fixture()
 def station():
     flight = _flight(time_factor=10.0, max_followers=6, message_burst=30)
-    with TestClient(create_app(flight)) as client:
+    with _client(flight) as client:
         yield client, flight
 
 
@@ -198,26 +220,174 @@ def test_a_flood_closes_that_page_only(station):
             for _ in range(500):
                 ws.receive_json()
         assert e.value.code == 1008
+    time.sleep(0.5)  # the address's budget refills
     with client.websocket_connect("/ws") as ws:
         assert ws.receive_json()["type"] == "hello"
         ws.send_json({"type": "level"})
         assert _state(ws)["type"] == "state"
 
 
-def test_one_page_holds_the_stick_the_others_watch(station):
+def test_reconnecting_does_not_reset_the_rate_limit(station):
+    """25 pages in a row, each sending 20 messages (under its own burst of 30): the address's limit
+    (30 at once, 20/s) holds across them."""
+    client, _ = station
+    st = client.app.state.station
+    t0, sent, refused = time.monotonic(), 0, 0
+    for _ in range(25):
+        try:
+            with client.websocket_connect("/ws") as ws:
+                ws.receive_json()
+                for _ in range(20):
+                    ws.send_json({"type": "heartbeat"})
+                sent += 20
+        except WebSocketDisconnect as e:  # the handshake itself was refused
+            assert e.code == 1008
+            refused += 1
+    time.sleep(0.2)
+    accepted = sent - (st.rate_limited - refused)
+    budget = 30 + 20 * (time.monotonic() - t0)  # the burst and the sustained rate
+    assert st.rate_limited > 0 and accepted <= budget, (accepted, budget, refused)
+
+
+def test_one_page_holds_the_stick_and_every_handover_is_announced(station):
     client, _ = station
     with client.websocket_connect("/ws") as a, client.websocket_connect("/ws") as b:
         ha, hb = a.receive_json(), b.receive_json()
-        assert hb["holder"] == ha["client"] != hb["client"]
+        assert hb["holder"] == ha["client"] == ha["holder"] != hb["client"]
         b.send_json({"type": "setpoint", "roll_deg": 20})
-        m = _state(b, lambda m: False)
-        assert m["type"] == "error" and "watching" in m["message"]
-        b.send_json({"type": "take_control"})
-        _state(b, lambda m: m["holder"] == hb["client"])
+        assert "watching" in _state(b, lambda m: False)["message"]
+        b.send_json({"type": "take_control"})  # not while a holds it
+        assert "must release it" in _state(b, lambda m: False)["message"]
+        assert _state(a)["holder"] == ha["client"]
+        b.send_json({"type": "take_control", "force": True})
+        stick = _message(a, "stick")  # the holder sees it
+        assert stick["holder"] == hb["client"] and stick["previous"] == ha["client"] and "forced" in stick["reason"]
         b.send_json({"type": "setpoint", "roll_deg": 20})
-        _state(a, lambda m: m["command"][0] == 20.0)  # every page sees the flight the holder flies
+        _state(a, lambda m: m["command"][0] == 20.0 and m["holder"] == hb["client"])  # every page sees it
         a.send_json({"type": "join"})
         assert "watching" in _state(a, lambda m: False)["message"]
+        b.send_json({"type": "release"})
+        assert _message(a, "stick")["holder"] is None
+        a.send_json({"type": "take_control"})  # nobody holds it: no force needed
+        assert "took the stick" in _message(b, "stick", lambda m: m["holder"] == ha["client"])["reason"]
+
+
+def test_when_the_holder_drops_nobody_holds_the_stick_and_the_leader_levels():
+    flight = _flight(time_factor=10.0, stick_timeout=0.5)
+    with _client(flight) as client, client.websocket_connect("/ws") as watcher:
+        hw = watcher.receive_json()
+        assert hw["holder"] == hw["client"]  # the first page holds it
+        with client.websocket_connect("/ws") as pilot:
+            hp = pilot.receive_json()
+            watcher.send_json({"type": "release"})
+            pilot.send_json({"type": "take_control"})
+            _state(watcher, lambda m: m["holder"] == hp["client"])
+            pilot.send_json({"type": "setpoint", "roll_deg": -30, "airspeed": 18})
+            _state(watcher, lambda m: m["command"] == [-30.0, 18.0])
+        stick = _message(watcher, "stick")  # it never passes silently to another page
+        assert stick["holder"] is None and stick["previous"] == hp["client"] and "went away" in stick["reason"]
+        m = _state(watcher, lambda m: m["failsafe"] is not None)
+        assert "nobody holds the stick" in m["failsafe"] and m["holder"] is None
+        _state(watcher, lambda m: m["command"] == [0.0, 15.0])  # wings level, mid airspeed
+        assert float(flight.command[0]) == 0.0 and float(flight.command[1]) == 15.0
+
+
+def test_a_silent_holder_gets_the_failsafe_and_can_be_replaced():
+    flight = _flight(time_factor=10.0, stick_timeout=0.5)
+    with _client(flight) as client, client.websocket_connect("/ws") as a, client.websocket_connect("/ws") as b:
+        a.receive_json(), b.receive_json()
+        a.send_json({"type": "setpoint", "roll_deg": 25})
+        _state(b, lambda m: m["command"][0] == 25.0)
+        m = _state(b, lambda m: m["failsafe"] is not None)  # a sends nothing more (a half-open link)
+        assert "silent" in m["failsafe"]
+        _state(b, lambda m: m["command"][0] == 0.0)
+        b.send_json({"type": "take_control"})  # a silent holder needs no force
+        assert "silent" in _message(a, "stick", lambda m: m["holder"] == 1)["reason"]
+
+
+def test_idle_pages_never_lock_the_holder_or_a_new_page_out(station):
+    client, _ = station
+    cfg = client.app.state.station.cfg
+    with client.websocket_connect("/ws") as holder:
+        hello = holder.receive_json()
+        assert hello["holder"] == hello["client"]
+        idle = [client.websocket_connect("/ws").__enter__() for _ in range(cfg.max_clients - 1)]
+        for ws in idle:
+            ws.receive_json()
+        with client.websocket_connect("/ws") as late:  # one page past the limit: the idlest watcher goes
+            assert late.receive_json()["type"] == "hello"
+            with pytest.raises(WebSocketDisconnect) as e:
+                for _ in range(500):
+                    idle[0].receive_json()
+            assert e.value.code == 1013
+            holder.send_json({"type": "level"})  # the holder keeps the stick
+            assert _state(holder)["holder"] == hello["client"]
+        for ws in idle:
+            ws.__exit__(None, None, None)
+
+
+@pytest.mark.parametrize("origin", ["http://evil.example", "null", None, "http://127.0.0.1:1", "https://testserver"])
+def test_a_websocket_from_another_origin_is_refused_at_the_handshake(origin, caplog):
+    with _client(_flight(), origin=origin) as client:
+        with pytest.raises(WebSocketDisconnect) as e, client.websocket_connect("/ws"):
+            pass
+        assert e.value.code == 1008
+        assert client.app.state.station.clients == [] and "Origin" in caplog.text
+
+
+ROUTES = ["/", "/trajectory.csv", "/summary.json", "/static/gcs.js", "/?token=" + TOKEN]
+
+
+def test_a_foreign_host_is_misdirected_on_every_route():
+    with _client(_flight(), host="rebound.evil.example") as client:
+        for route in ROUTES:
+            r = client.get(route, follow_redirects=False)
+            assert r.status_code == 421, route
+        with pytest.raises(WebSocketDisconnect), client.websocket_connect("/ws"):
+            pass
+
+
+def test_every_route_needs_the_token():
+    for token, code in ((None, 401), ("w" * 43, 403)):
+        auth = None if token is None else f"token {token}"
+        with _client(_flight(), authorization=auth) as client:
+            for route in ROUTES[1:4]:
+                assert client.get(route).status_code == code, (route, token)
+            page = client.get("/")
+            assert page.status_code == code and "uPlot" not in page.text
+            with pytest.raises(WebSocketDisconnect) as e, client.websocket_connect("/ws"):
+                pass
+            assert e.value.code == 1008
+            assert client.get("/?token=" + "x" * 43).status_code == 403
+    with _client(_flight(), authorization=None) as client:
+        assert "open the URL" in client.get("/").text  # the landing page
+        r = client.get("/?token=" + TOKEN, follow_redirects=False)  # the printed URL
+        assert r.status_code == 303 and r.headers["location"] == "/"
+        cookie = r.headers["set-cookie"].lower()
+        assert "httponly" in cookie and "samesite=strict" in cookie and TOKEN.lower() in cookie
+        page = client.get("/")  # the cookie from now on
+        assert page.status_code == 200 and "uPlot" in page.text
+        assert client.get("/summary.json").status_code == 200
+        with client.websocket_connect("/ws") as ws:
+            assert ws.receive_json()["type"] == "hello"
+
+
+def test_security_headers_on_every_response():
+    with _client(_flight()) as client:
+        for route in ("/", "/static/gcs.js", "/trajectory.csv", "/summary.json", "/nope"):
+            h = client.get(route).headers
+            assert "default-src 'self'" in h["content-security-policy"], route
+            assert "frame-ancestors 'none'" in h["content-security-policy"]
+            assert h["x-content-type-options"] == "nosniff" and h["referrer-policy"] == "no-referrer"
+    with _client(_flight(), authorization=None) as client:  # the landing page too
+        assert "frame-ancestors 'none'" in client.get("/").headers["content-security-policy"]
+
+
+def test_a_thousand_summaries_during_a_10x_flight_all_succeed(station):
+    client, flight = station
+    t0 = flight.t
+    codes = [client.get("/summary.json").status_code for _ in range(1000)]
+    assert codes.count(200) == 1000 and flight.t > t0 + 5
 
 
 def test_gcs_cli_rejects_bad_input(capsys):
@@ -231,30 +401,70 @@ def test_gcs_cli_rejects_bad_input(capsys):
         (["--checkpoint", "nope.safetensors"], "nope"),
         (["--delay", "-1"], "LinkConfig.delay"),
         (["--loss", "1.5"], "LinkConfig.loss"),
+        (["--token", "short"], "--token must be 16 to 256 characters"),
+        (["--token", "a" * 20, "--no-token"], "give one of them"),
+        (["--stick-timeout", "0"], "GcsConfig.stick_timeout"),
+        (["--allow-origin", "evil.example"], "--allow-origin must be scheme://host"),
+        (["--record", "tests"], "is not an empty folder"),
     ]:
         assert main(["gcs", *args]) == 2, args
         err = capsys.readouterr().err.strip()
         assert needle in err and len(err.splitlines()) == 1, (args, err)
 
 
-def test_gcs_cli_binds_loopback_and_warns_otherwise(monkeypatch, capsys):
+@pytest.fixture()
+def served(monkeypatch):
+    """``fwflock gcs`` up to the point where it would serve: the uvicorn configs it would run."""
     import uvicorn
 
-    calls = []
-    monkeypatch.setattr(uvicorn, "run", lambda app, **kw: calls.append(kw))
-    assert main(["gcs", "--checkpoint", "rule", "--port", "8791"]) == 0
-    assert calls[-1]["host"] == "127.0.0.1" and "warning" not in capsys.readouterr().out
-    assert main(["gcs", "--checkpoint", "rule", "--host", "0.0.0.0", "--port", "8791"]) == 0
-    assert calls[-1]["host"] == "0.0.0.0" and "anyone who can reach this network" in capsys.readouterr().out
+    configs = []
+    monkeypatch.setattr(uvicorn.Server, "run", lambda self: configs.append(self.config))
+    monkeypatch.delenv("FWFLOCK_GCS_TOKEN", raising=False)
+    yield configs
     torch.set_num_threads(2)
+
+
+def test_gcs_cli_serves_loopback_with_a_token_and_records(served, capsys, tmp_path, monkeypatch):
+    assert main(["gcs", "--checkpoint", "rule", "--port", "8791", "--record", str(tmp_path / "rec")]) == 0
+    out = capsys.readouterr().out
+    assert served[-1].host == "127.0.0.1" and "warning" not in out
+    url = next(w for w in out.split() if w.startswith("http://"))
+    assert url.startswith("http://127.0.0.1:8791/?token=") and len(url.split("token=")[1]) == 43
+    assert (tmp_path / "rec/flight-001/trajectory.csv").read_text().startswith("step,uav,role")
+    monkeypatch.setenv("FWFLOCK_GCS_TOKEN", "from-the-environment-0123")
+    assert main(["gcs", "--checkpoint", "rule", "--port", "8791", "--no-record"]) == 0
+    assert "?token=from-the-environment-0123" in capsys.readouterr().out
+    assert (
+        main(["gcs", "--checkpoint", "rule", "--port", "8791", "--token", "given-on-the-line-0123", "--no-record"]) == 0
+    )
+    assert "?token=given-on-the-line-0123" in capsys.readouterr().out
+    monkeypatch.delenv("FWFLOCK_GCS_TOKEN")
+    assert main(["gcs", "--checkpoint", "rule", "--port", "8791", "--no-token", "--no-record"]) == 0
+    assert "warning: --no-token" in capsys.readouterr().out
+
+
+def test_gcs_cli_off_loopback_needs_a_token_and_tls_or_insecure(served, capsys, tmp_path):
+    base = ["gcs", "--checkpoint", "rule", "--host", "0.0.0.0", "--port", "8791", "--no-record"]
+    for extra, needle in [
+        ([], "--certfile/--keyfile for TLS, or --insecure"),
+        (["--insecure", "--no-token"], "--no-token is allowed only on a loopback --host"),
+        (["--certfile", str(tmp_path / "none.pem")], "--certfile"),
+    ]:
+        assert main([*base, *extra]) == 2
+        err = capsys.readouterr().err.strip()
+        assert needle in err and len(err.splitlines()) == 1, (extra, err)
+    assert not served
+    assert main([*base, "--insecure"]) == 0
+    assert served[-1].host == "0.0.0.0" and "clear text" in capsys.readouterr().out
 
 
 def test_json_frames_are_plain_json(station):
     client, _ = station
     with client.websocket_connect("/ws") as ws:
         ws.receive_json()
-        text = ws.receive_text()
-        doc = json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in a frame"))
+        doc = {"type": None}
+        while doc["type"] != "state":
+            doc = json.loads(ws.receive_text(), parse_constant=lambda c: pytest.fail(f"{c} in a frame"))
         assert (doc["type"] == "state" and doc["min_distance"] is None) or isinstance(doc["min_distance"], float)
 
 
@@ -318,3 +528,131 @@ def test_the_station_flies_through_imperfect_links(monkeypatch):
     chosen = g.flown_sp.clone()  # the setpoints each follower chose at the first step
     g.step()  # their packets of that step arrive now, carrying them
     assert torch.allclose(g.radio.recv[0, 0, 2:4, 6:], chosen[2:4]) and g.summary()["links"]["intent"]
+
+
+# --- a real server: sockets, threads and processes ------------------------------------------------
+
+
+def _fill(flight: LiveFlight, steps: int) -> None:
+    """``steps`` recorded steps at once (the same state repeated), as after a long flight."""
+    with flight.lock:
+        n = flight.cfg.max_followers
+        flight._states = flight._states[:1] * (steps + 1)
+        flight._active = flight._active[:1] * (steps + 1)
+        flight._reward, flight._collided = [np.zeros(n)] * steps, [np.zeros(n, bool)] * steps
+        flight._text = [csv_step(0, flight._states[0], flight._active[0])] * steps
+    flight.t = steps
+
+
+def _connect(server, **kw):
+    from websockets.sync.client import connect
+
+    return connect(
+        server.base.replace("http", "ws") + "ws", origin=server.base.rstrip("/"),
+        additional_headers={"Authorization": f"token {server.token}"}, **kw,
+    )  # fmt: skip
+
+
+def test_half_open_sockets_and_unfinished_requests_are_closed_within_the_handshake_timeout():
+    import socket
+
+    from fwflock.gcs.serve import BackgroundServer
+
+    with BackgroundServer(_flight(handshake_timeout=1.0)) as server:
+        socks = [socket.create_connection(("127.0.0.1", server.port)) for _ in range(3)]
+        socks[1].sendall(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\n")  # headers never finished
+        socks[2].sendall(b"GET /ws HTTP/1.1\r\n")
+        t0 = time.monotonic()
+        for s in socks:
+            s.settimeout(5.0)
+            assert s.recv(1024) == b""  # closed by the server
+            s.close()
+        assert time.monotonic() - t0 < 3.0
+        with _connect(server) as ws:  # and the station still serves
+            assert json.loads(ws.recv())["type"] == "hello"
+
+
+def test_parallel_downloads_of_a_long_flight_do_not_stop_the_engine():
+    """12 downloads of trajectory.csv at 36,000 recorded steps (built in threads, streamed) while the
+    station flies at 10x; the gaps between frames are measured in benchmarks/gcs.py."""
+    import threading
+
+    import httpx2 as httpx
+
+    from fwflock.gcs.serve import BackgroundServer
+
+    flight = _flight(time_factor=10.0)
+    _fill(flight, 36_000)
+    with BackgroundServer(flight) as server:
+        time.sleep(0.3)
+        sizes, t0, w0 = [], flight.t, time.monotonic()
+
+        def download():
+            with httpx.Client(headers={"Authorization": f"token {server.token}"}, timeout=60) as c:
+                r = c.get(server.base + "trajectory.csv")
+                sizes.append((r.status_code, r.text.count("\n")))
+
+        threads = [threading.Thread(target=download) for _ in range(12)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        wall, steps = time.monotonic() - w0, flight.t - t0
+    rows = 1 + (1 + flight.cfg.max_followers) * 36_001
+    assert sizes == [(200, rows)] * 12
+    assert steps >= 1 and steps >= 2 * wall, (steps, wall)  # 10 steps/s when nothing is in the way
+
+
+def test_resets_cost_the_other_pages_no_frames():
+    """The holder resets 19 times a second (under the rate limit) while a watcher counts its frames."""
+    import threading
+
+    from fwflock.gcs.serve import BackgroundServer
+
+    with BackgroundServer(_flight(time_factor=10.0)) as server:
+        stop = threading.Event()
+        with _connect(server, max_queue=None) as pilot, _connect(server) as watcher:  # the pilot never reads
+            assert json.loads(pilot.recv())["holder"] == 0
+
+            def storm():
+                while not stop.wait(1 / 19):
+                    pilot.send(json.dumps({"type": "reset"}))
+
+            thread = threading.Thread(target=storm)
+            thread.start()
+            frames, t0 = 0, time.monotonic()
+            while time.monotonic() - t0 < 2.0:
+                frames += json.loads(watcher.recv(timeout=2.0))["type"] == "state"
+            stop.set()
+            thread.join()
+    assert frames / 2.0 >= 0.5 * server.flight.cfg.display_hz, frames  # 20/s asked
+
+
+def test_a_killed_station_leaves_a_readable_recording(tmp_path):
+    import csv
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from fwflock.gcs.serve import free_port
+
+    rec = tmp_path / "rec"
+    cmd = [sys.executable, "-m", "fwflock.cli", "gcs", "--checkpoint", "rule", "--followers", "3",
+           "--time-factor", "10", "--port", str(free_port()), "--record", str(rec)]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    path = rec / "flight-001" / "trajectory.csv"
+    try:
+        t0 = time.monotonic()
+        while not (path.exists() and path.read_text().count("\n") > 1 + 21 * 20):  # 20 steps flown
+            assert proc.poll() is None and time.monotonic() - t0 < 60, "the station did not fly"
+            time.sleep(0.2)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    with path.open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["step", "uav", "role", "active", "x", "y", "psi", "phi", "v"]
+    assert all(len(r) == 9 for r in rows[1:]) and (len(rows) - 1) % 21 == 0  # whole steps only
+    steps = [int(r[0]) for r in rows[1::21]]
+    assert steps == list(range(len(steps))) and len(steps) >= 20

@@ -50,7 +50,7 @@ SECURITY_HEADERS = {
 LANDING = """<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>fwflock ground control station</title></head>
 <body><h1>fwflock ground control station</h1>
-<p>This station needs its token. Open the URL that <code>fwflock gcs</code> printed in the terminal
+<p>This station needs its token: open the URL printed in the terminal by <code>fwflock gcs</code>
 (<code>http://HOST:PORT/?token=...</code>).</p></body></html>
 """
 
@@ -168,7 +168,9 @@ class AccessMiddleware:
         if not a.host_ok(headers.get("host")):
             log.warning("refused %s %s from %s: Host %r is not one of this station's names", kind, path, client,
                         headers.get("host"))  # fmt: skip
-            await self._deny(scope, receive, send, 421, "misdirected request: this station does not answer to that Host")
+            await self._deny(
+                scope, receive, send, 421, "misdirected request: this station does not answer to that Host"
+            )
             return
         if kind == "websocket":
             origin = headers.get("origin")

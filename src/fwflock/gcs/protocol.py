@@ -38,9 +38,23 @@ class Reset(_Message):
 
 
 class TakeControl(_Message):
-    """This page takes the stick from the page that holds it."""
+    """This page takes the stick: granted when nobody holds it (or its holder went silent), refused
+    while another page holds it unless ``force`` is true; the holder is told either way."""
 
     type: Literal["take_control"]
+    force: bool = False
+
+
+class Release(_Message):
+    """The holder hands the stick back: nobody holds it, and the failsafe follows after the timeout."""
+
+    type: Literal["release"]
+
+
+class Heartbeat(_Message):
+    """The holder's page is alive; a holder silent for ``GcsConfig.stick_timeout`` gets the failsafe."""
+
+    type: Literal["heartbeat"]
 
 
 class Pause(_Message):
@@ -48,7 +62,10 @@ class Pause(_Message):
     paused: bool
 
 
-MESSAGE_TYPES = ("setpoint", "level", "join", "leave", "pause", "reset", "time_factor", "controller", "take_control")
+MESSAGE_TYPES = (
+    "setpoint", "level", "join", "leave", "pause", "reset", "time_factor", "controller", "take_control", "release",
+    "heartbeat",
+)  # fmt: skip
 
 
 class CommandParser:
@@ -68,6 +85,7 @@ class CommandParser:
             "value": "one of " + ", ".join(map(str, factors)),
             "name": "one of " + ", ".join(controllers),
             "paused": "true or false",
+            "force": "true or false",
         }
 
         class Setpoint(_Message):
@@ -97,7 +115,19 @@ class CommandParser:
             type: Literal["controller"]
             name: Literal[controllers]  # type: ignore[valid-type]
 
-        union = Setpoint | Level | Join | Leave | Pause | Reset | TimeFactor | Controller | TakeControl
+        union = (
+            Setpoint
+            | Level
+            | Join
+            | Leave
+            | Pause
+            | Reset
+            | TimeFactor
+            | Controller
+            | TakeControl
+            | Release
+            | Heartbeat
+        )
         self.adapter = TypeAdapter(Annotated[union, Field(discriminator="type")])
 
     def parse(self, text: str) -> tuple[BaseModel | None, str | None]:
