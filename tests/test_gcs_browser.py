@@ -37,8 +37,13 @@ def test_the_page_draws_the_squad_and_flies_the_leader(served, tmp_path):
         page = browser.new_page(viewport={"width": 1200, "height": 800})
         errors = []
         page.on("pageerror", lambda e: errors.append(str(e)))
-        page.goto(server.url)
-        page.wait_for_function("window.gcs && window.gcs.draws > 10 && window.gcs.last.followers.length === 4")
+        page.on("console", lambda m: errors.append(m.text) if m.type in ("error", "warning") else None)
+        page.goto(server.base)  # without the token: the landing page only
+        assert "open the URL printed in the terminal" in page.content()
+        errors.clear()  # the landing page's 401
+        page.goto(server.url)  # the printed URL: the token goes into a cookie, the page loads
+        assert page.url == server.base
+        page.wait_for_function("() => window.gcs && window.gcs.draws > 10 && window.gcs.last.followers.length === 4")
 
         shot = tmp_path / "gcs.png"
         page.locator("#map").screenshot(path=str(shot))
@@ -53,20 +58,34 @@ def test_the_page_draws_the_squad_and_flies_the_leader(served, tmp_path):
 
         page.locator("#map").click()  # focus the page, not a control
         page.keyboard.press("ArrowRight")
-        page.wait_for_function("window.gcs.last.command[0] === 5")
+        page.wait_for_function("() => window.gcs.last.command[0] === 5")
         assert float(flight.command[0]) == pytest.approx(math.radians(5.0))
         page.keyboard.press("ArrowUp")
-        page.wait_for_function("window.gcs.last.command[1] === 16")
+        page.wait_for_function("() => window.gcs.last.command[1] === 16")
         assert float(flight.command[1]) == pytest.approx(16.0)
 
         page.click("#join")
-        page.wait_for_function("window.gcs.last.followers.length === 5")
+        page.wait_for_function("() => window.gcs.last.followers.length === 5")
         assert flight.n_followers == 5
         page.keyboard.press("k")
-        page.wait_for_function("window.gcs.last.followers.length === 4")
+        page.wait_for_function("() => window.gcs.last.followers.length === 4")
         assert flight.n_followers == 4
 
         page.select_option("#time-factor", "10")
-        page.wait_for_function("window.gcs.last.time_factor === 10")
-        assert errors == []
+        page.wait_for_function("() => window.gcs.last.time_factor === 10")
+        opts = page.eval_on_selector_all("#controller option", "os => os.map(o => o.value)")
+        assert opts == list(server.station.controllers)
+
+        other = browser.new_page()  # a second page watches; it cannot take the stick silently
+        other.goto(server.url)
+        other.wait_for_function("() => window.gcs && window.gcs.last && window.gcs.last.holder !== window.gcs.hello.client")
+        assert other.is_visible("#force") and not other.is_visible("#release")
+        other.click("#force")
+        page.wait_for_function("() => window.gcs.errors.some(e => e.includes('you no longer hold the stick'))")
+        other.click("#release")
+        page.wait_for_function("() => window.gcs.last.holder === null")
+        page.click("#take")
+        page.wait_for_function("() => window.gcs.last.holder === window.gcs.hello.client")
+        other.close()
+        assert errors == []  # no script error and no Content-Security-Policy violation
         browser.close()

@@ -17,6 +17,7 @@ function connect() {
     const m = JSON.parse(e.data);
     if (m.type === "hello") onHello(m);
     else if (m.type === "state") onState(m);
+    else if (m.type === "stick") onStick(m);
     else if (m.type === "error") showError(m.message);
   };
 }
@@ -60,6 +61,10 @@ $("level").onclick = level;
 $("join").onclick = () => send({ type: "join" }); $("leave").onclick = () => send({ type: "leave" });
 $("pause").onclick = keys.p; $("reset").onclick = keys.r;
 $("take").onclick = () => send({ type: "take_control" });
+$("force").onclick = () => send({ type: "take_control", force: true });
+$("release").onclick = () => send({ type: "release" });
+// The holder's page says it is alive; a silent holder gets the failsafe after hello.stick_timeout.
+setInterval(() => { if (gcs.hello && gcs.last && gcs.last.holder === gcs.hello.client) send({ type: "heartbeat" }); }, 1000);
 $("time-factor").onchange = (e) => send({ type: "time_factor", value: Number(e.target.value) });
 $("controller").onchange = (e) => send({ type: "controller", name: e.target.value });
 
@@ -67,10 +72,28 @@ $("controller").onchange = (e) => send({ type: "controller", name: e.target.valu
 function onHello(h) {
   gcs.hello = h;
   $("warn-d").textContent = h.collision_distance;
-  $("time-factor").innerHTML = h.time_factors.map((f) => `<option value="${f}">${f}×</option>`).join("");
-  $("controller").innerHTML = h.controllers.map((c) => `<option value="${c}">${c}</option>`).join("");
+  fillSelect($("time-factor"), h.time_factors.map((f) => [String(f), `${f}×`]));
+  fillSelect($("controller"), h.controllers.map((c) => [c, c]));
   makeCharts(h);
   trails.clear();
+}
+
+// Options built as elements, never as HTML: the names come from the server.
+function fillSelect(select, options) {
+  select.replaceChildren(...options.map(([value, text]) => { const o = document.createElement("option"); o.value = value; o.textContent = text; return o; }));
+}
+
+// Every change of holder is announced to every page.
+function onStick(m) {
+  gcs.sticks = (gcs.sticks || 0) + 1;
+  const h = gcs.hello; if (!h) return;
+  if (m.previous === h.client && m.holder !== h.client) showError(`you no longer hold the stick: ${m.reason}`);
+  else showNotice(m.reason);
+}
+let noticeTimer = null;
+function showNotice(text) {
+  $("notice").textContent = text; $("notice").hidden = false;
+  clearTimeout(noticeTimer); noticeTimer = setTimeout(() => { $("notice").hidden = true; }, 5000);
 }
 
 const history = { t: [], rho: new Map(), gap: [], lastStep: -1 };
@@ -81,8 +104,10 @@ function onState(m) {
   gcs.last = m; gcs.frames++;
   if (performance.now() - sp.touched > 1500) { sp.roll = m.command[0]; sp.v = m.command[1]; }
   const hold = m.holder === h.client;
-  $("role").textContent = hold ? "you hold the stick" : `watching (page ${m.holder} holds the stick)`;
-  for (const el of document.querySelectorAll(".controls button, .controls select")) el.disabled = !hold && el.id !== "take";
+  $("role").textContent = hold ? "you hold the stick" : m.holder === null ? "watching (nobody holds the stick)" : `watching (page ${m.holder} holds the stick)`;
+  for (const el of document.querySelectorAll(".controls button, .controls select")) el.disabled = !hold && el.id !== "take" && el.id !== "force";
+  $("take").hidden = hold; $("release").hidden = !hold; $("force").hidden = hold || m.holder === null;
+  $("failsafe").hidden = m.failsafe === null; $("failsafe").textContent = m.failsafe ? `FAILSAFE: ${m.failsafe}` : "";
   const L = m.leader, deg = 180 / Math.PI;
   $("roll-sp").textContent = m.command[0].toFixed(1); $("roll").textContent = (L[3] * deg).toFixed(1);
   $("v-sp").textContent = m.command[1].toFixed(1); $("v").textContent = L[4].toFixed(1);
@@ -94,7 +119,9 @@ function onState(m) {
   $("pause").textContent = m.paused ? "resume" : "pause";
   $("gap").textContent = m.min_distance === null ? "–" : `${m.min_distance.toFixed(1)} m`;
   const b = m.budget;
-  $("budget").textContent = `${b.step_ms_mean.toFixed(1)} ms of ${b.budget_ms.toFixed(0)} ms (max ${b.step_ms_max.toFixed(1)}), late ${b.late_steps}`;
+  const lag = b.behind_s >= 1 ? `, ${b.behind_s.toFixed(1)} s behind` : "";
+  const lost = b.dropped_s > 0 ? `, ${b.dropped_s.toFixed(1)} s dropped` : "";
+  $("budget").textContent = `${b.step_ms_mean.toFixed(1)} ms of ${b.budget_ms.toFixed(0)} ms (max ${b.step_ms_max.toFixed(1)}), late ${b.late_steps}${lag}${lost}`;
   $("warning").hidden = !m.collision;
   trails.add(m);
   if (m.step !== history.lastStep) { history.lastStep = m.step; addHistory(m); }
