@@ -78,7 +78,7 @@ def test_the_page_draws_the_squad_and_flies_the_leader(served, tmp_path):
 
         other = browser.new_page()  # a second page watches; it cannot take the stick silently
         other.goto(server.url)
-        other.wait_for_function("() => window.gcs && window.gcs.last && window.gcs.last.holder !== window.gcs.hello.client")
+        other.wait_for_function("() => window.gcs && window.gcs.last && window.gcs.last.holder === 0")
         assert other.is_visible("#force") and not other.is_visible("#release")
         other.click("#force")
         page.wait_for_function("() => window.gcs.errors.some(e => e.includes('you no longer hold the stick'))")

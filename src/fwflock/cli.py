@@ -10,9 +10,16 @@ import sys
 from pathlib import Path
 from typing import Any, NoReturn
 
+from fwflock import checks
 from fwflock.config import ConfigError, split_overrides
 
 FLY_CONTROLLERS = ("random", "zero")
+MAX_FLOCK = 200
+"""The most UAVs in one flock a command flies (fly, evaluate, compare, squad)."""
+MAX_STEPS = 100_000
+"""The most decision steps of one flight."""
+EVAL_PAIR_BYTES, EVAL_UAV_BYTES = 640, 4096
+"""Memory per UAV pair and per UAV of a flock under evaluation (for the estimate checked before it)."""
 LEADER_HELP = (
     "leader: random (the paper's), path (random pre-planned paths), mixture, straight, schedule, or a "
     "leader-suite path: straight_speed gentle s_turns racetrack orbit jsbsim"
@@ -48,11 +55,20 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         raise ConfigError(f"--steps must be >= 1 (got {args.steps})")
     if args.join and not 1 <= args.join_at < args.steps:
         raise ConfigError(f"--join-at must be in [1, {args.steps - 1}] (got {args.join_at})")
+    if args.followers + args.join > MAX_FLOCK:
+        raise ConfigError(f"--followers + --join must be at most {MAX_FLOCK} (got {args.followers + args.join})")
+    if args.steps > MAX_STEPS:
+        raise ConfigError(f"--steps must be at most {MAX_STEPS} (got {args.steps})")
     _leaders([args.leader], suite=False)
     torch.manual_seed(args.seed)  # the only global seeding; the env owns its generator
     n = args.followers + args.join
     overrides = {"max_followers": n, "min_followers": 1, "max_steps": args.steps, "leader": args.leader}
-    overrides.update(_parse_set(args.set))
+    given = _parse_set(args.set)
+    for key, flag in (("max_followers", "--followers/--join"), ("min_followers", "--followers"),
+                      ("max_steps", "--steps"), ("leader", "--leader")):  # fmt: skip
+        if key in given:
+            raise ConfigError(f"--set {key}: fly sets it from {flag}; give that instead")
+    overrides.update(given)
     sim, scenario, reward = split_overrides(overrides)
     env = FlockEnv(1, sim, scenario, reward, seed=args.seed)
     controller = random_controller(env, args.seed) if args.controller == "random" else zero_controller
@@ -64,7 +80,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     flight.write_csv(out / "trajectory.csv")
     config = {
         "command": "fly",
-        "args": {k: v for k, v in vars(args).items() if k != "func"},
+        "args": {k: v for k, v in vars(args).items() if k not in ("func", "outputs")},
         "sim": dataclasses.asdict(sim),
         "scenario": dataclasses.asdict(scenario),
         "reward": dataclasses.asdict(reward),
@@ -249,13 +265,20 @@ def _evaluation_args(args: argparse.Namespace) -> tuple[tuple[str, ...], Path | 
     """Check evaluate's and compare's shared options; returns (leaders, --json path or None)."""
     import torch
 
-    if not args.followers or min(args.followers) < 1:
-        raise ConfigError(f"--followers must be integers >= 1 (got {args.followers})")
-    for flag, val in (("--episodes", args.episodes), ("--steps", args.steps)):
-        if val < 1:
-            raise ConfigError(f"{flag} must be >= 1 (got {val})")
+    if not args.followers or min(args.followers) < 1 or max(args.followers) > MAX_FLOCK:
+        raise ConfigError(f"--followers must be integers in [1, {MAX_FLOCK}] (got {args.followers})")
+    for flag, val, hi in (("--episodes", args.episodes, 100_000), ("--steps", args.steps, MAX_STEPS)):
+        if not 1 <= val <= hi:
+            raise ConfigError(f"{flag} must be in [1, {hi}] (got {val})")
+    checks.memory(_evaluation_bytes(max(args.followers), args.episodes), "this evaluation")
     torch.set_num_threads(args.threads)
-    return _leaders(args.leader), (_writable(args.json, "--json") if args.json else None)
+    return _leaders(args.leader), (Path(args.json) if args.json else None)
+
+
+def _evaluation_bytes(n: int, episodes: int) -> int:
+    """An estimate of what evaluating ``episodes`` flocks of ``n`` followers holds in memory: they fly
+    as one batch, so the pairwise observations of every flock are held at once."""
+    return episodes * ((n + 1) ** 2 * EVAL_PAIR_BYTES + (n + 1) * EVAL_UAV_BYTES)
 
 
 def _add_shield(p: argparse.ArgumentParser, links: bool = False, switch: bool = True) -> None:
@@ -353,38 +376,10 @@ def _leaders(names: list[str], suite: bool = True) -> tuple[str, ...]:
     return tuple(out)
 
 
-def _writable(path_str: str, flag: str) -> Path:
-    """An output file path that can be written (checked now, before any work); else one line, exit 2."""
-    path = Path(path_str)
-    existed = path.exists()
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "a"):
-            pass
-    except OSError as e:
-        raise ConfigError(f"{flag} {path} cannot be written ({e.strerror or e})") from e
-    if not existed:
-        path.unlink()
-    return path
-
-
-def _writable_dir(path_str: str, flag: str) -> Path:
-    """An output folder that exists or can be made, and can be written to; else one line, exit 2."""
-    import tempfile
-
-    path = Path(path_str)
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=path):
-            pass
-    except OSError as e:
-        raise ConfigError(f"{flag} {path} cannot be written as a folder ({e.strerror or e})") from e
-    return path
-
-
-# Commands whose --out is a folder, and those whose --out is a file: checked before any work starts.
-OUT_FOLDERS = ("fly", "train", "squad", "reproduce", "highfi", "highfi-check", "highfi-fit", "robustness")
-OUT_FILES = ("package-policy", "export")
+# Commands whose --out is a folder they fill, and those whose --out is one file: claimed before any
+# work (fwflock.outputs). train, reproduce and gcs keep runs and recordings by their own rules.
+OUT_FOLDERS = ("fly", "squad", "highfi", "highfi-check", "highfi-fit", "robustness")
+OUT_FILES = ("export",)
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -499,9 +494,22 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_package(args: argparse.Namespace) -> int:
-    from fwflock.eval.policy import load_policy, package_run, write_model_card
+    from fwflock.eval.policy import load_policy, package_run, run_folder, write_model_card
+    from fwflock.train.checkpoint import CheckpointError
 
-    path = package_run(args.run, args.out)
+    source = load_policy(args.run).source  # the run must hold a policy before anything is written
+    out = args.outputs.file(args.out, "--out", inputs=[source, *sorted(run_folder(source).glob("*"))])
+    args.outputs.file(out.parent / "MODEL_CARD.md", "--out's folder: MODEL_CARD.md")
+    for other in sorted(out.parent.glob("*.safetensors")):  # the card lists every policy there
+        if other.resolve() != out.resolve():
+            try:
+                load_policy(other)
+            except CheckpointError as e:
+                raise ConfigError(
+                    f"--out {out}: {other.name} beside it is not a policy file, and the folder's model card lists "
+                    f"every policy there ({str(e).splitlines()[0]}); pick another folder"
+                ) from None
+    path = package_run(args.run, out)
     pol = load_policy(path)
     print(json.dumps({k: v for k, v in pol.info.items() if k != "train"}, indent=2))
     print(f"policy: {path}\nmodel card: {write_model_card(path.parent)}")
@@ -817,7 +825,7 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--join", type=int, default=0, help="followers that join mid-flight")
     fly.add_argument("--join-at", type=int, default=100, help="step at which the --join followers join")
     fly.add_argument("--steps", type=int, default=200, help="decision steps (seconds) to fly")
-    fly.add_argument("--seed", type=int, default=0, help="random seed")
+    fly.add_argument("--seed", type=checks.seed, default=0, help="random seed")
     fly.add_argument("--leader", default="random", help=LEADER_HELP)
     fly.add_argument("--controller", choices=FLY_CONTROLLERS, default="random", help="follower controller")
     fly.add_argument("--out", default="runs/fly", help="output folder")
@@ -826,7 +834,7 @@ def build_parser() -> argparse.ArgumentParser:
     train = sub.add_parser("train", help="train PS-CACER (Algorithm 1); several seeds/embeddings train in lockstep")
     train.add_argument("--embedding", nargs="+", help="embedding(s): semp cnnmp lstm sa (default semp)")
     train.add_argument(
-        "--seeds", "--seed", type=int, nargs="+", help="seed(s), default 0; each (embedding, seed) is a run"
+        "--seeds", "--seed", type=checks.seed, nargs="+", help="seed(s), default 0; each (embedding, seed) is a run"
     )
     train.add_argument(
         "--preset",
@@ -839,7 +847,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--episodes", type=int, help="override the preset's number of episodes M")
     train.add_argument("--out", help="run folder (config, checkpoint, logs, weights)")
     train.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its checkpoint")
-    train.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
+    train.add_argument("--device", type=checks.device, default="cpu", help="torch device (cpu, cuda)")
     train.add_argument("--compile", action="store_true", help="fused, compiled engine (3x faster)")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.add_argument(
@@ -853,7 +861,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--followers", type=int, nargs="+", default=[4, 6, 8, 10], help="squad sizes n")
     ev.add_argument("--episodes", type=int, default=200, help="flocks per n")
     ev.add_argument("--steps", type=int, default=180, help="steps per episode")
-    ev.add_argument("--seed", type=int, default=0, help="seed of the test flocks (the same for every method)")
+    ev.add_argument("--seed", type=checks.seed, default=0, help="seed of the test flocks (the same for every method)")
     ev.add_argument(
         "--leader",
         nargs="+",
@@ -863,7 +871,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ev.add_argument("--json", help="write the results here")
     _add_shield(ev, links=True)
-    ev.add_argument("--threads", type=int, default=1, help="torch threads")
+    ev.add_argument("--threads", type=checks.THREADS, default=1, help="torch threads")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar")
     ev.set_defaults(func=_cmd_evaluate)
     cp = sub.add_parser(
@@ -876,16 +884,16 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--followers", type=int, nargs="+", default=[6], help="squad sizes n")
     cp.add_argument("--episodes", type=int, default=50, help="flocks per (leader, n)")
     cp.add_argument("--steps", type=int, default=180, help="steps per episode")
-    cp.add_argument("--seed", type=int, default=0, help="seed of the test flocks (the same for every policy)")
+    cp.add_argument("--seed", type=checks.seed, default=0, help="seed of the test flocks (the same for every policy)")
     cp.add_argument("--json", help="write every metric here")
     _add_shield(cp, links=True)
-    cp.add_argument("--threads", type=int, default=1, help="torch threads")
+    cp.add_argument("--threads", type=checks.THREADS, default=1, help="torch threads")
     cp.add_argument("--no-progress", action="store_true", help="no progress bar")
     cp.set_defaults(func=_cmd_compare)
     sq = sub.add_parser("squad", help="the dynamic-squad test (Fig. 5): 4 followers, 4 more join at step 100")
     _add_source(sq)
     sq.add_argument("--out", default="runs/squad", help="output folder")
-    sq.add_argument("--seed", type=int, default=0, help="random seed of the flight")
+    sq.add_argument("--seed", type=checks.seed, default=0, help="random seed of the flight")
     sq.add_argument("--initial", type=int, default=4, help="followers from step 0")
     sq.add_argument("--join", type=int, default=4, help="followers that join")
     sq.add_argument("--join-at", type=int, default=100, help="step at which they join")
@@ -893,7 +901,7 @@ def build_parser() -> argparse.ArgumentParser:
     sq.add_argument("--leader", default="random", help=LEADER_HELP)
     sq.add_argument("--no-gif", action="store_true", help="skip the animated GIF")
     _add_shield(sq)
-    sq.add_argument("--threads", type=int, default=1, help="torch threads")
+    sq.add_argument("--threads", type=checks.THREADS, default=1, help="torch threads")
     sq.set_defaults(func=_cmd_squad)
     rp = sub.add_parser("reproduce", help="train the four embeddings, evaluate them, write Table II and Figs. 4-6")
     rp.add_argument(
@@ -904,10 +912,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rp.add_argument("--out", default="runs/reproduce", help="output folder (training runs and report/)")
     rp.add_argument("--embedding", nargs="+", default=["lstm", "sa", "cnnmp", "semp"], help="embeddings to compare")
-    rp.add_argument("--seeds", type=int, nargs="+", help="seeds (default: the preset's)")
+    rp.add_argument("--seeds", type=checks.seed, nargs="+", help="seeds (default: the preset's)")
     rp.add_argument("--episodes", type=int, help="training episodes M per run (default: the preset's)")
     rp.add_argument("--workers", type=int, default=2, help="local worker processes (one run each at a time)")
-    rp.add_argument("--ray", metavar="ADDRESS", help="run the jobs on a Ray cluster ('local' starts one here)")
+    rp.add_argument(
+        "--ray",
+        metavar="ADDRESS",
+        type=checks.ray_address,
+        help="run the jobs on a Ray cluster ('local' starts one here)",
+    )
     rp.set_defaults(func=_cmd_reproduce)
     pk = sub.add_parser("package-policy", help="write a run's actor as one self-contained policy file")
     pk.add_argument("run", help="run folder (RUN_DIR/semp__seed0) or a training folder with one run")
@@ -916,14 +929,18 @@ def build_parser() -> argparse.ArgumentParser:
     ex = sub.add_parser("export", help="export a policy's actor to ONNX and check it against PyTorch")
     ex.add_argument("--checkpoint", required=True, help="policy file, run folder, or a shipped policy name")
     ex.add_argument("--out", required=True, help="ONNX file to write")
-    ex.add_argument("--others", type=int, default=9, help="padded neighbour rows J = N - 1 (default 9)")
+    ex.add_argument(
+        "--others", type=checks.integer(1, 199), default=9, help="padded neighbour rows J = N - 1 (default 9)"
+    )
     ex.set_defaults(func=_cmd_export)
     hf = sub.add_parser("highfi", help="transfer test: the policy flies X8s in JSBSim, unchanged (Sec. IV-C)")
     hf.add_argument(
         "--checkpoint", required=True, help="policy file, run folder, shipped policy name, or 'rule' (the reference)"
     )
     hf.add_argument("--out", default="runs/highfi", help="output folder")
-    hf.add_argument("--seed", type=int, default=0, help="seed of the start positions, leader speeds, turbulence")
+    hf.add_argument(
+        "--seed", type=checks.seed, default=0, help="seed of the start positions, leader speeds, turbulence"
+    )
     hf.add_argument("--followers", type=int, default=5, help="followers (1..10)")
     hf.add_argument("--duration", type=float, default=200.0, help="flight time [s]")
     hf.add_argument("--wind-speed", type=float, default=0.0, help="steady wind [m/s]")
@@ -934,7 +951,7 @@ def build_parser() -> argparse.ArgumentParser:
     hf.add_argument("--onnx", action="store_true", help="run the followers' policy on ONNX Runtime")
     _add_shield(hf, links=True)
     hf.add_argument("--batch", action="store_true", help="fly every --seeds x --winds and report the spread")
-    hf.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds for --batch")
+    hf.add_argument("--seeds", type=checks.seed, nargs="+", default=[0, 1, 2], help="seeds for --batch")
     hf.add_argument("--winds", type=float, nargs="+", default=[0.0, 3.0, 6.0], help="wind speeds for --batch")
     hf.add_argument("--workers", type=int, default=2, help="worker processes for --batch")
     hf.add_argument("--no-progress", action="store_true", help="no progress bar over the --batch flights")
@@ -958,11 +975,15 @@ def build_parser() -> argparse.ArgumentParser:
     rb.add_argument("--leader", nargs="+", default=["random"], help="leader(s), or 'suite'")
     rb.add_argument("--episodes", type=int, default=50, help="flocks per cell")
     rb.add_argument("--steps", type=int, default=180, help="steps per episode")
-    rb.add_argument("--seed", type=int, default=60000, help="seed of the flocks and the packets (shared by every cell)")
+    rb.add_argument(
+        "--seed", type=checks.seed, default=60000, help="seed of the flocks and the packets (shared by every cell)"
+    )
     _add_shield(rb, switch=False)  # the grid flies every cell with and without the shield
     _add_intent(rb)
     rb.add_argument("--workers", type=int, default=2, help="local worker processes")
-    rb.add_argument("--ray", metavar="ADDRESS", help="run the cells on Ray ('local' starts one here)")
+    rb.add_argument(
+        "--ray", metavar="ADDRESS", type=checks.ray_address, help="run the cells on Ray ('local' starts one here)"
+    )
     rb.add_argument("--no-progress", action="store_true", help="no progress bar")
     rb.set_defaults(func=_cmd_robustness)
     gc = sub.add_parser("gcs", help="ground control station in the browser: you fly the leader, the squad follows")
@@ -974,7 +995,7 @@ def build_parser() -> argparse.ArgumentParser:
     gc.add_argument(
         "--time-factor", type=float, default=1.0, help="simulated seconds per second at the start: 1 2 5 10"
     )
-    gc.add_argument("--seed", type=int, default=0, help="seed of the spawn positions and the disturbances")
+    gc.add_argument("--seed", type=checks.seed, default=0, help="seed of the spawn positions and the disturbances")
     gc.add_argument("--wind-speed", type=float, default=0.0, help="steady wind for jsbsim [m/s]")
     gc.add_argument("--wind-from", type=float, default=270.0, help="direction the wind blows from [deg]")
     gc.add_argument("--turbulence", default="none", help="jsbsim turbulence: none, light, moderate, severe")
@@ -1004,24 +1025,51 @@ def build_parser() -> argparse.ArgumentParser:
     nets = sub.add_parser("nets", help="list the set embeddings with the actor's and critic's parameter counts")
     nets.add_argument("--embedding", nargs="+", help="embeddings to list (default: all registered)")
     nets.set_defaults(func=_cmd_nets)
+    for writer in (fly, ev, cp, sq, pk, ex, hf, hc, hfit, rb):
+        writer.add_argument(
+            "--force", action="store_true", help="overwrite outputs that this command did not write before"
+        )
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
+    from fwflock.outputs import Outputs
+
     parser = build_parser()
     args = parser.parse_args(argv)
     from fwflock.train.checkpoint import CheckpointError
 
+    args.outputs = outputs = Outputs(args.command, getattr(args, "force", False))
     try:
         if getattr(args, "out", None) is not None:
             if args.command in OUT_FOLDERS:
-                _writable_dir(args.out, "--out")
+                outputs.folder(args.out, "--out")
             elif args.command in OUT_FILES:
-                _writable(args.out, "--out")
-        return args.func(args)
+                outputs.file(args.out, "--out", inputs=_inputs(args))
+        if getattr(args, "json", None):
+            outputs.file(args.json, "--json")
+        code = args.func(args)
     except (ConfigError, CheckpointError) as e:
+        outputs.rollback()
         print(f"fwflock: error: {e}", file=sys.stderr)
         return 2
+    if code == 0:
+        outputs.commit()
+    return code
+
+
+def _inputs(args: argparse.Namespace) -> list[Path]:
+    """The files a command reads, which it must never write over."""
+    from fwflock.eval.policy import resolve
+
+    found = []
+    for name in ("checkpoint", "run"):
+        value = getattr(args, name, None)
+        for v in value if isinstance(value, list) else [value]:
+            if isinstance(v, str):
+                p = resolve(v)
+                found += [p, *sorted(p.rglob("*.safetensors"))] if p.is_dir() else [p]
+    return found
 
 
 if __name__ == "__main__":

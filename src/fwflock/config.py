@@ -435,7 +435,8 @@ class HighFiConfig:
         _check(
             isinstance(self.followers, int) and 1 <= self.followers <= 10, c, "followers", "in 1..10", self.followers
         )
-        for name in ("duration", "jsbsim_rate", "altitude", "leader_segment"):
+        _check(_finite(self.duration) and 0 < self.duration <= 86_400, c, "duration", "in (0, 86400] s", self.duration)
+        for name in ("jsbsim_rate", "altitude", "leader_segment"):
             v = getattr(self, name)
             _check(_finite(v) and v > 0, c, name, "a finite number > 0", v)
         _check(

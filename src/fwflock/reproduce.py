@@ -140,6 +140,9 @@ def _run_jobs(specs: list[dict[str, Any]], workers: int, ray_address: str | None
             import ray
         except ImportError as e:
             raise ConfigError("--ray needs Ray: pip install 'fwflock[ray]'") from e
+        from fwflock.checks import ray_reachable
+
+        ray_reachable(ray_address)
         if ray_address == "local":  # a one-machine instance started here
             ray.init(include_dashboard=False, ignore_reinit_error=True)
         else:
@@ -239,6 +242,10 @@ def reproduce(
         EMBEDDINGS.lookup(e, "--embedding")
     rp = REPRO_PRESETS[preset]
     seeds = tuple(seeds) if seeds is not None else rp.seeds
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ConfigError(f"--seeds must be distinct integers (got {list(seeds)})")
+    if len(set(embeddings)) != len(embeddings):
+        raise ConfigError(f"--embedding must name each embedding once (got {list(embeddings)})")
     train = PRESETS[rp.train]
     if (episodes or rp.episodes) is not None:
         train = dataclasses.replace(train, episodes=episodes or rp.episodes)

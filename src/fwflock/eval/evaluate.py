@@ -25,7 +25,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor, nn
 
-from fwflock.config import LinkConfig, RewardConfig, ScenarioConfig, ShieldConfig, SimConfig
+from fwflock.config import ConfigError, LinkConfig, RewardConfig, ScenarioConfig, ShieldConfig, SimConfig
 from fwflock.eval.rollout import Controller, zero_controller
 from fwflock.mdp.env import FlockEnv
 from fwflock.safety.links import Links
@@ -127,6 +127,9 @@ def evaluate_policy(
     ``events``: a list to which every pair-step closer than the collision distance is appended as a
     :class:`CollisionEvent`, to see where the collisions behind the counts come from.
     """
+    for name, value in (("episodes", episodes), ("steps", steps), ("n_followers", n_followers)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ConfigError(f"evaluate_policy: {name} must be an integer >= 1 (got {value!r})")
     act = as_controller(policy)
     reward = reward or RewardConfig()
     sc = dataclasses.replace(

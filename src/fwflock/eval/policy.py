@@ -19,7 +19,7 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import save_file
 
-from fwflock.config import NetConfig, RewardConfig, SimConfig, sim_config_from_json
+from fwflock.config import ConfigError, NetConfig, RewardConfig, SimConfig, sim_config_from_json
 from fwflock.nets import Actor
 from fwflock.train.checkpoint import CheckpointError
 from fwflock.train.settings import PRESETS, Settings, net_config_from_json, train_config_from_json
@@ -102,6 +102,8 @@ def _run_files(path: Path) -> tuple[Path, Path | None]:
 
 def load_policy(path: str | Path, device: str = "cpu") -> Policy:
     """Load a policy file or a training run's actor (see the module docstring)."""
+    if not isinstance(path, (str, Path)):
+        raise ConfigError(f"a policy is a file path, a run folder or a shipped name (got {path!r})")
     path = resolve(path)
     weights_path, config_path = _run_files(path)
     try:
@@ -110,6 +112,9 @@ def load_policy(path: str | Path, device: str = "cpu") -> Policy:
             weights = {k: fh.get_tensor(k) for k in fh.keys()}  # noqa: SIM118 (safe_open is not a dict)
     except (SafetensorError, OSError, ValueError) as e:
         raise CheckpointError(f"{weights_path} is not a readable safetensors file ({e})") from e
+    for k, v in weights.items():
+        if v.is_floating_point() and not bool(torch.isfinite(v).all()):
+            raise CheckpointError(f"{weights_path} holds non-finite weights in {k}: not a usable policy")
     try:
         if meta.get("format") == POLICY_FORMAT:
             net = net_config_from_json(json.loads(meta["net"]))
@@ -215,10 +220,16 @@ def package_run(run: str | Path, out: str | Path) -> Path:
     pol = load_policy(run)
     run_dir = run_folder(pol.source)
     cfg = json.loads((run_dir / "config.json").read_text())
-    with open(run_dir / "metrics.csv", newline="") as fh:
+    metrics = run_dir / "metrics.csv"
+    if not metrics.is_file():
+        raise CheckpointError(f"{metrics} is missing: package-policy takes the run's training record from it")
+    with open(metrics, newline="") as fh:
         rows = list(csv.DictReader(fh))
     done = pol.info.get("episodes")  # the weights' episode; a run still going has logged past it
-    last = [r for r in rows if done is None or int(r["episode"]) <= done][-1]
+    logged = [r for r in rows if done is None or int(r["episode"]) <= done]
+    if not logged:
+        raise CheckpointError(f"{metrics} has no logged episode up to the actor's episode {done}: nothing to package")
+    last = logged[-1]
     info = {
         **pol.info,
         "run": run_dir.name,

@@ -53,6 +53,9 @@ def _run(specs: list[dict[str, Any]], workers: int, ray_address: str | None, pro
             import ray
         except ImportError as e:
             raise ConfigError("--ray needs Ray: pip install 'fwflock[ray]'") from e
+        from fwflock.checks import ray_reachable
+
+        ray_reachable(ray_address)
         ray.init(address=None if ray_address == "local" else ray_address, ignore_reinit_error=True,
                  include_dashboard=False)  # fmt: skip
         remote = ray.remote(num_cpus=1)(_cell)

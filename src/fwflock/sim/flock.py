@@ -194,8 +194,10 @@ class Flock:
         """Reseed the flock's generator (None: from the OS)."""
         if seed is None:
             self.generator.seed()
-        else:
-            self.generator.manual_seed(int(seed))
+            return
+        from fwflock.checks import check_seed
+
+        self.generator.manual_seed(check_seed(seed))
 
     # --- episode control ---------------------------------------------------------------------
     def _membership(self) -> Tensor:
@@ -309,6 +311,14 @@ class Flock:
                 ``clip_actions=False``) an action outside the box.
         """
         b, n = self.batch_size, self.n_slots
+        if not isinstance(actions, torch.Tensor):
+            try:  # a NumPy array or nested lists
+                actions = torch.as_tensor(actions, dtype=self.dtype)
+            except (TypeError, ValueError, RuntimeError):
+                raise ValueError(
+                    f"actions must be a [B, N, 2] = [{b}, {n}, 2] tensor or array of numbers "
+                    f"(got {type(actions).__name__})"
+                ) from None
         if tuple(actions.shape) != (b, n, 2):
             raise ValueError(f"actions must have shape [B, N, 2] = [{b}, {n}, 2] (got {list(actions.shape)})")
         actions = actions.to(self.device, self.dtype)

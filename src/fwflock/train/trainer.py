@@ -19,6 +19,7 @@ import functools
 import json
 import math
 import signal
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -28,7 +29,8 @@ from safetensors.torch import save_file
 
 from fwflock.config import ConfigError
 from fwflock.nets import EMBEDDINGS
-from fwflock.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from fwflock.outputs import write_text
+from fwflock.train.checkpoint import CheckpointError, load_checkpoint, previous, save_checkpoint
 from fwflock.train.group import Group
 from fwflock.train.logger import RunLogger
 from fwflock.train.settings import FORMAT_VERSION, PRESETS, Settings, TrainingError, run_name, sigma_at
@@ -61,16 +63,21 @@ class Trainer:
     @classmethod
     def create(cls, settings: Settings, out: str | Path, progress: bool = True) -> Trainer:
         out = Path(out)
-        if (out / CHECKPOINT).exists() or (out / "config.json").exists():
+        if (out / CHECKPOINT).exists() or (out / "config.json").exists() or previous(out / CHECKPOINT).exists():
             raise ConfigError(f"--out {out} already holds a run; resume it with --resume {out} or pick another folder")
         trainer = cls(settings, out, progress)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "config.json").write_text(json.dumps(settings.to_json(), indent=2))
+        write_text(out / "config.json", json.dumps(settings.to_json(), indent=2), "train")
         return trainer
 
     @classmethod
     def resume(cls, out: str | Path, progress: bool = True, episodes: int | None = None) -> Trainer:
-        """Rebuild the run in ``out`` and load its checkpoint; ``episodes`` extends (or shortens) it."""
+        """Rebuild the run in ``out`` and load its checkpoint; ``episodes`` extends it.
+
+        A resume continues the run, never starts it over: a run with progress on disk (weights or
+        logged episodes) but no readable checkpoint is refused, unless the previous checkpoint
+        (:func:`~fwflock.train.checkpoint.previous`) is readable, which it then resumes from and says
+        so. Nothing in ``out`` is written until every check has passed.
+        """
         out = Path(out)
         cfg_path = out / "config.json"
         if not cfg_path.is_file():
@@ -81,11 +88,37 @@ class Trainer:
             raise CheckpointError(f"{cfg_path} is not a valid fwflock run config: {e}") from e
         if episodes is not None:
             settings.train = dataclasses.replace(settings.train, episodes=episodes)
-            cfg_path.write_text(json.dumps(settings.to_json(), indent=2))
-        saved = (out / CHECKPOINT).exists()
-        trainer = cls(settings, out, progress, warm=not saved)  # a checkpoint replaces the --init weights
-        if saved:
-            trainer.load(out / CHECKPOINT)
+        ck = out / CHECKPOINT
+        state, source = None, None
+        for path in (ck, previous(ck)):
+            if not path.exists():
+                continue
+            try:
+                state, source = load_checkpoint(path), path
+                break
+            except CheckpointError as e:
+                if path == ck and previous(ck).exists():
+                    print(f"fwflock: warning: {e}; trying {previous(ck).name}", file=sys.stderr)
+                    continue
+                raise
+        if state is None:
+            done = _progress_on_disk(out)
+            if done:
+                raise CheckpointError(
+                    f"{ck} is missing, but the run has progress on disk ({done}): refusing to start it over; "
+                    f"put the checkpoint back to resume"
+                )
+        elif source != ck:
+            print(f"fwflock: warning: resuming from {source.name}, the checkpoint before the last", file=sys.stderr)
+        trainer = cls(settings, out, progress, warm=state is None)  # a checkpoint replaces the --init weights
+        if state is not None:
+            trainer.load(source, state)
+        if trainer.episode > settings.train.episodes:
+            raise ConfigError(
+                f"--episodes {settings.train.episodes} is below the {trainer.episode} episodes this run has done "
+                "(a resume only extends a run)"
+            )
+        write_text(cfg_path, json.dumps(settings.to_json(), indent=2), "train")
         return trainer
 
     # --- checkpoints -------------------------------------------------------------------------------
@@ -101,6 +134,7 @@ class Trainer:
                 "global_step": self.global_step,
                 "wall_s": self.wall,
                 "runs": [[g.embedding, g.seeds] for g in self.groups],
+                "settings": _resumable(self.st),
             },
             "groups": {str(i): g.state_dict() for i, g in enumerate(self.groups)},
         }
@@ -120,14 +154,20 @@ class Trainer:
                     _atomic_save(actor, d / "snapshots" / f"actor_ep{self.episode:06d}.safetensors", meta)
         return path
 
-    def load(self, path: Path) -> None:
-        ck = load_checkpoint(path)
+    def load(self, path: Path, ck: dict | None = None) -> None:
+        """Load the checkpoint at ``path`` (already read: ``ck``) into the runs."""
+        ck = load_checkpoint(path) if ck is None else ck
         meta = ck.get("meta", {})
         runs = [[g.embedding, g.seeds] for g in self.groups]
         if meta.get("format") != FORMAT_VERSION:
             raise CheckpointError(f"checkpoint {path} has format {meta.get('format')}, expected {FORMAT_VERSION}")
         if meta.get("runs") != runs:
             raise CheckpointError(f"checkpoint {path} holds runs {meta.get('runs')}, but config.json describes {runs}")
+        if "settings" in meta and meta["settings"] != _resumable(self.st):
+            key = _first_difference(meta["settings"], _resumable(self.st))
+            raise CheckpointError(
+                f"config.json differs from the run's checkpoint {path.name} in {key}: refusing to resume"
+            )
         try:
             for i, g in enumerate(self.groups):
                 g.load_state_dict(ck["groups"][i])
@@ -223,6 +263,34 @@ class Trainer:
                     },
                 )
             g.reset_log_stats()
+
+
+def _resumable(st: Settings) -> dict:
+    """The settings a resume must find unchanged: all but the episodes and the torch version (as JSON)."""
+    doc = json.loads(json.dumps(st.to_json()))
+    doc.get("train", {}).pop("episodes", None)
+    doc.pop("torch", None)  # a newer torch may resume a run
+    return doc
+
+
+def _first_difference(a, b, where: str = "") -> str:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b), key=str):
+            if a.get(k) != b.get(k):
+                return _first_difference(a.get(k), b.get(k), f"{where}.{k}" if where else str(k))
+    return where or "its settings"
+
+
+def _progress_on_disk(out: Path) -> str:
+    """What a run folder holds of training done, in words ('' for nothing)."""
+    found = []
+    for d in sorted(p for p in out.iterdir() if p.is_dir()):
+        if (d / "actor.safetensors").exists():
+            found.append(f"{d.name}/actor.safetensors")
+        metrics = d / "metrics.csv"
+        if metrics.exists() and len(metrics.read_text().splitlines()) > 1:
+            found.append(f"{d.name}/metrics.csv")
+    return ", ".join(found[:3]) + (", ..." if len(found) > 3 else "")
 
 
 def _where(episode: int, step: int, global_step: int) -> str:
