@@ -89,7 +89,7 @@ CASES = [
     ),
     (["fly", "--steps", "2", "--out", "mine"], "holds files fwflock fly did not write"),
     (["package-policy", "run", "--out", "mine/policy.safetensors"], "MODEL_CARD.md exists"),
-    (["package-policy", "run", "--out", "run/semp__seed0/actor.safetensors"], "one of this command's inputs"),
+    (["package-policy", "run", "--out", "run/semp__seed0/actor.safetensors"], "semp__seed0/actor.safetensors"),
     (["export", "--checkpoint", "run", "--out", "run/semp__seed0/actor.safetensors"], "inputs"),
 ]
 

@@ -495,8 +495,10 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 def _cmd_package(args: argparse.Namespace) -> int:
     from fwflock.eval.policy import load_policy, package_run, run_folder, write_model_card
+    from fwflock.outputs import claim_file
     from fwflock.train.checkpoint import CheckpointError
 
+    claim_file(args.out, "--out", "package-policy", args.force)  # can it be written at all
     source = load_policy(args.run).source  # the run must hold a policy before anything is written
     out = args.outputs.file(args.out, "--out", inputs=[source, *sorted(run_folder(source).glob("*"))])
     args.outputs.file(out.parent / "MODEL_CARD.md", "--out's folder: MODEL_CARD.md")
@@ -1033,7 +1035,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from fwflock.outputs import Outputs
+    from fwflock.outputs import Outputs, writable_folder
 
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -1044,6 +1046,8 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, "out", None) is not None:
             if args.command in OUT_FOLDERS:
                 outputs.folder(args.out, "--out")
+            elif args.command in ("train", "reproduce"):
+                writable_folder(args.out, "--out")
             elif args.command in OUT_FILES:
                 outputs.file(args.out, "--out", inputs=_inputs(args))
         if getattr(args, "json", None):

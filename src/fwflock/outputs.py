@@ -47,12 +47,29 @@ def _same(a: Path, b: Path) -> bool:
 
 
 def _writable_parent(path: Path, flag: str) -> None:
-    """The nearest existing folder above ``path`` must let us create it (nothing is created now)."""
+    """The nearest existing folder above ``path`` must let us create it; a temporary file tries it
+    (nothing is left behind)."""
+    import tempfile
+
     parent = path.parent
     while not parent.exists():
         parent = parent.parent
-    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
-        raise ConfigError(f"{flag} {path} cannot be written (no write permission in {parent})")
+    if not parent.is_dir():
+        raise ConfigError(f"{flag} {path} cannot be written ({parent} is a file, not a folder)")
+    try:
+        with tempfile.TemporaryFile(dir=parent):
+            pass
+    except OSError as e:
+        raise ConfigError(f"{flag} {path} cannot be written ({e.strerror or e} in {parent})") from None
+
+
+def writable_folder(path: str | Path, flag: str) -> Path:
+    """A folder that exists or could be made, and written to (checked, nothing created)."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{flag} {path} cannot be written as a folder: it is a file")
+    _writable_parent(path / "x", flag)
+    return path
 
 
 def claim_file(path: str | Path, flag: str, command: str, force: bool = False, inputs: Iterable[Path] = ()) -> Path:
@@ -62,7 +79,7 @@ def claim_file(path: str | Path, flag: str, command: str, force: bool = False, i
         if _same(path, Path(given)):
             raise ConfigError(f"{flag} {path} is one of this command's inputs: give another path")
     if path.is_dir():
-        raise ConfigError(f"{flag} {path} is a folder; give a file path")
+        raise ConfigError(f"{flag} {path} cannot be written: it is a folder; give a file path")
     if path.exists() and not force and written_by(path) != command:
         raise ConfigError(
             f"{flag} {path} exists and was not written by fwflock {command}: give --force to overwrite it, or "
@@ -74,9 +91,7 @@ def claim_file(path: str | Path, flag: str, command: str, force: bool = False, i
 
 def claim_folder(path: str | Path, flag: str, command: str, force: bool = False) -> Path:
     """An output folder that ``command`` may write into: new, empty, its own from before, or ``--force``."""
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise ConfigError(f"{flag} {path} is a file; give a folder")
+    path = writable_folder(path, flag)
     if path.is_dir() and not force:
         ours = _manifest(path)
         others = [p.name for p in path.iterdir() if p.name != MANIFEST and ours.get(p.name) != command]
@@ -85,7 +100,6 @@ def claim_folder(path: str | Path, flag: str, command: str, force: bool = False)
                 f"{flag} {path} holds files fwflock {command} did not write ({', '.join(sorted(others)[:3])}"
                 f"{', ...' if len(others) > 3 else ''}): give --force, or a new folder"
             )
-    _writable_parent(path / "x", flag)
     return path
 
 
@@ -170,4 +184,6 @@ class Outputs:
                 path.unlink(missing_ok=True)
 
 
-__all__ = ["MANIFEST", "Outputs", "claim_file", "claim_folder", "replace_with", "write_text", "written_by"]
+__all__ = [
+    "MANIFEST", "Outputs", "claim_file", "claim_folder", "replace_with", "writable_folder", "write_text", "written_by",
+]  # fmt: skip
