@@ -16,9 +16,12 @@ ARGS = ["--preset", "smoke", "--set", "episodes=40", "--set", "checkpoint_every=
 ARGS += ["--seeds", "0", "1"]  # a population of two runs, so the stacked path is covered too
 
 
-def _train(out: Path, extra: tuple[str, ...] = ()) -> subprocess.Popen:
+def _train(out: Path, extra: tuple[str, ...] = (), env: dict | None = None) -> subprocess.Popen:
+    import os
+
     cmd = [sys.executable, "-m", "fwflock.cli", "train", "--out", str(out), *ARGS, *extra]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    env = {**os.environ, **(env or {})}
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
 
 
 def _wait_for(path: Path, timeout: float = 120.0) -> None:
@@ -90,8 +93,9 @@ def test_corrupt_and_mismatched_checkpoints_give_one_line(tmp_path, reference, c
 
     bad = tmp_path / "bad"
     shutil.copytree(reference, bad)
-    ck = bad / "checkpoint.safetensors"
-    ck.write_bytes(ck.read_bytes()[: ck.stat().st_size // 2])  # truncated
+    for name in ("checkpoint.safetensors", "checkpoint.prev.safetensors"):  # both truncated
+        ck = bad / name
+        ck.write_bytes(ck.read_bytes()[: ck.stat().st_size // 2])
     assert main(["train", "--resume", str(bad), "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
     assert "unreadable" in err and len(err.splitlines()) == 1
@@ -125,3 +129,66 @@ def test_resume_rejects_settings_it_would_ignore(tmp_path, reference, capsys):
     assert main(["train", "--resume", str(reference), "--embedding", "sa", "--no-progress"]) == 2
     err = capsys.readouterr().err.strip()
     assert "drop --embedding" in err and len(err.splitlines()) == 1
+
+
+def test_a_run_killed_while_writing_a_checkpoint_resumes_bitwise(tmp_path, reference):
+    """kill -9 while the writer is paused between writing the new checkpoint and renaming it into
+    place (the testing hook $FWFLOCK_CHECKPOINT_PAUSE), at the run's second checkpoint."""
+    out = tmp_path / "run"
+    p = _train(out, env={"FWFLOCK_CHECKPOINT_PAUSE": "2"})
+    _wait_for(out / "checkpoint.safetensors")
+    _wait_for(out / "checkpoint.safetensors.tmp")
+    p.send_signal(signal.SIGKILL)
+    assert p.wait(timeout=60) == -signal.SIGKILL
+    assert (out / "checkpoint.safetensors.tmp").exists()  # the new one, written but not in place
+    assert main(["train", "--resume", str(out), "--no-progress"]) == 0
+    _same_run(reference, out)
+
+
+@pytest.fixture(scope="module")
+def extended(reference, tmp_path_factory):
+    """The reference run resumed to 43 episodes, undamaged."""
+    import shutil
+
+    out = tmp_path_factory.mktemp("extended") / "run"
+    shutil.copytree(reference, out)
+    assert main(["train", "--resume", str(out), "--episodes", "43", "--no-progress"]) == 0
+    return out
+
+
+def _damage(path: Path, how: str) -> None:
+    if how == "delete":
+        path.unlink()
+    elif how == "truncate":
+        path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    else:  # flip the bits of one byte in the middle
+        data = bytearray(path.read_bytes())
+        data[len(data) // 2] ^= 0xFF
+        path.write_bytes(bytes(data))
+
+
+RUN_FILES = [
+    "checkpoint.safetensors", "config.json", "semp__seed0/actor.safetensors", "semp__seed0/critic.safetensors",
+    "semp__seed1/metrics.csv",
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("how", ["delete", "truncate", "flip"])
+@pytest.mark.parametrize("name", RUN_FILES)
+def test_a_damaged_run_file_resumes_bitwise_or_refuses_in_one_line(tmp_path, reference, extended, name, how, capsys):
+    import shutil
+
+    out = tmp_path / "run"
+    shutil.copytree(reference, out)
+    _damage(out / name, how)
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    code = main(["train", "--resume", str(out), "--episodes", "43", "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    if code == 0:  # a correct resume: the same run as the undamaged one
+        _same_run(extended, out)
+    else:  # a refusal: one line, and nothing touched
+        assert code == 2 and len([e for e in err if e.startswith("fwflock: error")]) == 1, err
+        assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    expected = {"checkpoint.safetensors": 0, "config.json": 2, "semp__seed1/metrics.csv": 2}
+    if name in expected and not (name == "config.json" and how == "flip"):
+        assert code == expected[name], (name, how, err)

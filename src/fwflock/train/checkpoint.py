@@ -71,8 +71,14 @@ def previous(path: str | Path) -> Path:
 
 
 def pause_hook() -> None:
-    """Called once the new checkpoint is on disk, before it is renamed into place (a no-op; tests
-    replace it to kill a writer at that moment)."""
+    """Called once the new checkpoint is on disk, before it is renamed into place. It sleeps
+    ``$FWFLOCK_CHECKPOINT_PAUSE`` seconds when that is set (a testing hook: the fault-injection tests
+    kill a writer at that moment), and does nothing otherwise."""
+    pause = os.environ.get("FWFLOCK_CHECKPOINT_PAUSE")
+    if pause:
+        import time
+
+        time.sleep(float(pause))
 
 
 def save_checkpoint(path: str | Path, state: dict[str, Any]) -> None:

@@ -32,7 +32,7 @@ from fwflock.nets import EMBEDDINGS
 from fwflock.outputs import write_text
 from fwflock.train.checkpoint import CheckpointError, load_checkpoint, previous, save_checkpoint
 from fwflock.train.group import Group
-from fwflock.train.logger import RunLogger
+from fwflock.train.logger import CSV_NAME, RunLogger
 from fwflock.train.settings import FORMAT_VERSION, PRESETS, Settings, TrainingError, run_name, sigma_at
 
 __all__ = ["CHECKPOINT", "PRESETS", "Group", "Settings", "Trainer", "TrainingError", "sigma_at"]
@@ -89,7 +89,7 @@ class Trainer:
         if episodes is not None:
             settings.train = dataclasses.replace(settings.train, episodes=episodes)
         ck = out / CHECKPOINT
-        state, source = None, None
+        state, source, damaged = None, None, None
         for path in (ck, previous(ck)):
             if not path.exists():
                 continue
@@ -97,10 +97,11 @@ class Trainer:
                 state, source = load_checkpoint(path), path
                 break
             except CheckpointError as e:
-                if path == ck and previous(ck).exists():
-                    print(f"fwflock: warning: {e}; trying {previous(ck).name}", file=sys.stderr)
-                    continue
-                raise
+                if damaged is not None:  # the one before is no better: one line about the newest
+                    raise damaged from None
+                damaged = e
+        if damaged is not None and state is None:
+            raise damaged
         if state is None:
             done = _progress_on_disk(out)
             if done:
@@ -109,7 +110,8 @@ class Trainer:
                     f"put the checkpoint back to resume"
                 )
         elif source != ck:
-            print(f"fwflock: warning: resuming from {source.name}, the checkpoint before the last", file=sys.stderr)
+            why = f"{ck.name} is missing" if damaged is None else str(damaged)
+            print(f"fwflock: warning: {why}; resuming from {source.name}, the checkpoint before it", file=sys.stderr)
         trainer = cls(settings, out, progress, warm=state is None)  # a checkpoint replaces the --init weights
         if state is not None:
             trainer.load(source, state)
@@ -135,6 +137,11 @@ class Trainer:
                 "wall_s": self.wall,
                 "runs": [[g.embedding, g.seeds] for g in self.groups],
                 "settings": _resumable(self.st),
+                "metrics": {
+                    run_name(g.embedding, sd): metrics_digest(self.out / run_name(g.embedding, sd), self.episode)
+                    for g in self.groups
+                    for sd in g.seeds
+                },
             },
             "groups": {str(i): g.state_dict() for i, g in enumerate(self.groups)},
         }
@@ -174,6 +181,12 @@ class Trainer:
         except (KeyError, RuntimeError, ValueError) as e:
             msg = str(e).splitlines()[0] if str(e) else type(e).__name__
             raise CheckpointError(f"checkpoint {path} does not match this run ({msg})") from e
+        for run, want in (meta.get("metrics") or {}).items():
+            if metrics_digest(self.out / run, int(meta["episode"])) != want:
+                raise CheckpointError(
+                    f"{run}/metrics.csv does not hold what the checkpoint {path.name} recorded of it (damaged or "
+                    "edited): refusing to resume"
+                )
         self.episode = int(meta["episode"])
         self.global_step = int(meta["global_step"])
         self.wall = float(meta.get("wall_s", 0.0))
@@ -265,6 +278,20 @@ class Trainer:
             g.reset_log_stats()
 
 
+def metrics_digest(folder: Path, episode: int) -> str:
+    """A digest of ``folder/metrics.csv`` up to ``episode`` (its header and the rows logged by then)."""
+    import hashlib
+
+    path = folder / CSV_NAME
+    if not path.exists():
+        return ""
+    lines = path.read_bytes().splitlines(keepends=True)
+    kept = lines[:1] + [
+        ln for ln in lines[1:] if ln.split(b",", 1)[0].strip().isdigit() and int(ln.split(b",", 1)[0]) <= episode
+    ]
+    return hashlib.blake2b(b"".join(kept), digest_size=16).hexdigest()
+
+
 def _resumable(st: Settings) -> dict:
     """The settings a resume must find unchanged: all but the episodes and the torch version (as JSON)."""
     doc = json.loads(json.dumps(st.to_json()))
@@ -282,14 +309,9 @@ def _first_difference(a, b, where: str = "") -> str:
 
 
 def _progress_on_disk(out: Path) -> str:
-    """What a run folder holds of training done, in words ('' for nothing)."""
-    found = []
-    for d in sorted(p for p in out.iterdir() if p.is_dir()):
-        if (d / "actor.safetensors").exists():
-            found.append(f"{d.name}/actor.safetensors")
-        metrics = d / "metrics.csv"
-        if metrics.exists() and len(metrics.read_text().splitlines()) > 1:
-            found.append(f"{d.name}/metrics.csv")
+    """The saved weights in a run folder, in words ('' for none). Weights are written only after a
+    checkpoint, so a run killed before its first one has none, and starting it over loses nothing."""
+    found = [f"{d.name}/actor.safetensors" for d in sorted(out.iterdir()) if (d / "actor.safetensors").exists()]
     return ", ".join(found[:3]) + (", ..." if len(found) > 3 else "")
 
 
