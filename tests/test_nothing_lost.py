@@ -67,6 +67,9 @@ CASES = [
     # --set that fights the command's own options
     (["fly", "--followers", "3", "--set", "max_followers=1"], "--set max_followers"),
     (["fly", "--steps", "3", "--set", "max_steps=1"], "--set max_steps"),
+    # messages that name what was given
+    (["train", "--set", "hidden=-4", "--out", "new"], "--set hidden: unknown setting; known: TrainConfig"),
+    (["compare", "--leader", "bogus"], "'suite'"),
     # external services fail fast
     (["robustness", "--ray", "256.1.1.1:99999"], "--ray"),
     (["reproduce", "--preset", "micro", "--seeds", "1", "1", "--out", "rep"], "--seeds must be distinct"),
@@ -169,6 +172,16 @@ def test_a_failed_resume_leaves_the_config_alone(home, capsys):
     before = _tree(home)
     assert main(["train", "--resume", "run", "--episodes", "4", "--no-progress"]) == 2
     assert "unreadable" in capsys.readouterr().err
+    assert _tree(home) == before
+
+
+def test_a_bad_config_names_the_config_not_an_option(home, capsys):
+    cfg = home / "run" / "config.json"
+    cfg.write_text(cfg.read_text().replace('"semp"', '"bogus"', 1))
+    before = _tree(home)
+    assert main(["train", "--resume", "run", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "config.json: embeddings must be one of" in err and "--embedding" not in err
     assert _tree(home) == before
 
 

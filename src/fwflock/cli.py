@@ -114,7 +114,7 @@ def _cmd_nets(args: argparse.Namespace) -> int:
 def _cmd_train(args: argparse.Namespace) -> int:
     import torch
 
-    from fwflock.config import NetConfig, TrainConfig
+    from fwflock.config import NetConfig, RewardConfig, ScenarioConfig, SimConfig, TrainConfig
     from fwflock.train.checkpoint import CheckpointError
     from fwflock.train.settings import PRESET_ENV
     from fwflock.train.trainer import PRESETS, Settings, Trainer, TrainingError
@@ -156,6 +156,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
             train_fields = {f.name for f in dataclasses.fields(TrainConfig)}
             net_fields = {f.name for f in dataclasses.fields(NetConfig)}
             overrides = _parse_set(args.set)
+            env_fields = {f.name for c in (SimConfig, ScenarioConfig, RewardConfig) for f in dataclasses.fields(c)}
+            for key in overrides:
+                if key not in train_fields | net_fields | env_fields:
+                    raise ConfigError(
+                        f"--set {key}: unknown setting; known: TrainConfig {', '.join(sorted(train_fields))}; "
+                        f"NetConfig {', '.join(sorted(net_fields))}; and the environment's "
+                        f"(SimConfig, ScenarioConfig, RewardConfig: see fwflock.config)"
+                    )
             t_over = {k: v for k, v in overrides.items() if k in train_fields}
             n_over = {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items() if k in net_fields}
             e_over = {k: v for k, v in overrides.items() if k not in train_fields and k not in net_fields}
@@ -369,8 +377,10 @@ def _leaders(names: list[str], suite: bool = True) -> tuple[str, ...]:
         raise ConfigError("--leader must name one leader here, not 'suite' (use fwflock evaluate or compare)")
     out: list[str] = []
     for name in names:
+        if name != "suite" and name not in LEADERS:
+            accepted = sorted(LEADERS) + (["suite"] if suite else [])
+            raise ConfigError(f"--leader must be one of {accepted} (got {name!r})")
         for n in LEADER_SUITE if name == "suite" else (name,):
-            LEADERS.lookup(n, "--leader")
             if n not in out:
                 out.append(n)
     return tuple(out)

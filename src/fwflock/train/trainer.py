@@ -43,12 +43,14 @@ CHECKPOINT = "checkpoint.safetensors"
 class Trainer:
     """Builds the runs from :class:`Settings` and trains them, resuming from ``out`` if asked."""
 
-    def __init__(self, settings: Settings, out: str | Path, progress: bool = True, warm: bool = True) -> None:
+    def __init__(
+        self, settings: Settings, out: str | Path, progress: bool = True, warm: bool = True, origin: str = "--embedding"
+    ) -> None:
         self.st = settings
         self.out = Path(out)
         self.progress = progress
         for e in settings.embeddings:
-            EMBEDDINGS.lookup(e, "--embedding")
+            EMBEDDINGS.lookup(e, origin)  # origin: where the name came from, for the error
         if not settings.seeds or len(set(settings.seeds)) != len(settings.seeds):
             raise ConfigError(f"--seeds must be distinct integers (got {settings.seeds})")
         torch.set_num_threads(settings.train.threads)
@@ -112,7 +114,8 @@ class Trainer:
         elif source != ck:
             why = f"{ck.name} is missing" if damaged is None else str(damaged)
             print(f"fwflock: warning: {why}; resuming from {source.name}, the checkpoint before it", file=sys.stderr)
-        trainer = cls(settings, out, progress, warm=state is None)  # a checkpoint replaces the --init weights
+        # a checkpoint replaces the --init weights
+        trainer = cls(settings, out, progress, warm=state is None, origin=f"{cfg_path}: embeddings")
         if state is not None:
             trainer.load(source, state)
         if trainer.episode > settings.train.episodes:
