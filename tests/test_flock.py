@@ -193,3 +193,45 @@ def test_dynamics_randomization_draws_one_model_per_flock_per_episode():
     g = Flock(64, SimConfig(), sc, seed=4)
     g.reset()
     assert torch.equal(g.dyn, first)  # seeded
+
+
+def test_a_known_wind_drifts_every_ground_track_by_wind_times_time():
+    """Eq. (1) with wind: ground velocity = air velocity + wind. Straight legs and turning circles
+    alike end exactly wind x t from where the same flight in calm air ends; headings, rolls and
+    airspeeds are the same. Each flock of the batch has its own wind."""
+    sim = SimConfig(noise_xy=0.0, noise_psi=0.0)
+    sc = ScenarioConfig(leader="straight")
+    calm, windy = Flock(3, sim, sc, seed=7), Flock(3, sim, sc, seed=7)
+    calm.reset(n_followers=4)
+    windy.reset(n_followers=4)
+    wind = torch.tensor([[0.0, 8.0], [-10.0, 0.0], [3.0, -4.0]])  # a crosswind north, a headwind west, ...
+    windy.set_wind(wind)
+    turn = torch.zeros(3, calm.n_slots, 2)
+    turn[:, 1, 0] = 0.3  # follower 1 rolls into a turn; the others fly straight
+    steps = 20
+    for k in range(steps):
+        act = turn if k < 5 else torch.zeros_like(turn)
+        calm.step(act)
+        windy.step(act)
+    drift = windy.state[..., :2] - calm.state[..., :2]  # [B, 1+N, 2]
+    want = (wind * steps * sim.dt)[:, None, :].expand_as(drift)
+    live = torch.cat((torch.ones(3, 1, dtype=torch.bool), calm.active), dim=1)
+    assert torch.allclose(drift[live], want[live], atol=1e-3)
+    assert torch.allclose(windy.state[..., 2:], calm.state[..., 2:], atol=1e-6)
+
+
+def test_wind_per_episode_and_gusts_are_drawn_as_configured():
+    sc = ScenarioConfig(wind_max=10.0, gust_sigma=1.5, gust_tau=5.0)
+    f = Flock(4096, SimConfig(), sc, seed=3)
+    f.reset()
+    speed = f.wind.norm(dim=-1)
+    assert float(speed.min()) >= 0 and float(speed.max()) <= 10.0 and abs(float(speed.mean()) - 5.0) < 0.3
+    heading = torch.atan2(f.wind[:, 1], f.wind[:, 0])
+    assert abs(float(torch.cos(heading).mean())) < 0.05  # every direction
+    g0 = f.gust.clone()
+    f._wind_step()
+    g1 = f.gust
+    assert abs(float(g0.std()) - 1.5) < 0.05 and abs(float(g1.std()) - 1.5) < 0.05  # stationary
+    corr = float((g0 * g1).mean() / (g0.std() * g1.std()))
+    assert abs(corr - math.exp(-1.0 / 5.0)) < 0.02  # the OU correlation over one 1 s step
+    assert Flock(2, SimConfig(), ScenarioConfig(), seed=3).windy is False  # the default: the paper's calm

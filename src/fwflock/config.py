@@ -209,9 +209,25 @@ class ScenarioConfig:
     field drawn uniformly per flock at every reset, the same for all its UAVs; fields:
     ``DYNAMICS_FIELDS``. ``'x8'`` names ``X8_DYNAMICS``, the ranges between eq. (1)'s defaults and
     the X8 fitted in JSBSim. Empty (the default): the fixed model of ``SimConfig``. Ours."""
+    wind_max: float = 0.0
+    """Steady wind per episode: speed uniform in [0, wind_max] [m/s], direction uniform, the same for
+    every UAV of a flock and held for the episode. Ground velocity = air velocity + wind, in eq. (1)'s
+    rows 1-2 for every UAV, the leader included. 0 (the default): the paper's model, no wind. Ours."""
+    gust_sigma: float = 0.0
+    """Gusts on top of the steady wind: per UAV and axis an Ornstein-Uhlenbeck process of this
+    stationary standard deviation [m/s], held over each decision step. About 0.5 m/s matches JSBSim's
+    light turbulence and 1.5 m/s its moderate at these altitudes and speeds (Dryden, MIL-F-8785C
+    intensities of 1.5 and 3 m/s at 6 m, filtered by the 1 s step). 0: none. Ours."""
+    gust_tau: float = 5.0
+    """Correlation time of the gusts [s] (the Dryden length scale over the airspeed). Ours."""
 
     def __post_init__(self) -> None:
         c = "ScenarioConfig"
+        _check(_finite(self.wind_max) and 0 <= self.wind_max <= 20, c, "wind_max", "in [0, 20] m/s", self.wind_max)
+        _check(
+            _finite(self.gust_sigma) and 0 <= self.gust_sigma <= 5, c, "gust_sigma", "in [0, 5] m/s", self.gust_sigma
+        )
+        _check(_finite(self.gust_tau) and 0 < self.gust_tau <= 600, c, "gust_tau", "in (0, 600] s", self.gust_tau)
         _check(
             isinstance(self.min_followers, int) and self.min_followers >= 1,
             c,

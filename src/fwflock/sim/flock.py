@@ -165,6 +165,11 @@ class Flock:
         self.join_step = torch.full((b, n), NEVER, dtype=torch.long, device=self.device)
         self.leave_step = torch.full((b, n), NEVER, dtype=torch.long, device=self.device)
         self.active = torch.zeros(b, n, dtype=torch.bool, device=self.device)
+        self.windy = self.scenario_cfg.wind_max > 0 or self.scenario_cfg.gust_sigma > 0
+        self.wind = torch.zeros(b, 2, device=self.device, dtype=self.dtype)
+        """``[B, 2]`` each flock's steady wind (east, north) [m/s] for this episode (ScenarioConfig.wind_max)."""
+        self.gust = torch.zeros(b, 1 + n, 2, device=self.device, dtype=self.dtype)
+        """``[B, 1+N, 2]`` each UAV's gust (east, north) [m/s] of the coming step (ScenarioConfig.gust_sigma)."""
         self.dyn = self._nominal_dynamics() if self.scenario_cfg.dynamics_randomization else None
         """``[B, 1, 4]`` each flock's model parameters for this episode (tau_roll, tau_speed,
         tau_speed_down, turn_rate_factor) under ``dynamics_randomization``; None: SimConfig's."""
@@ -269,6 +274,35 @@ class Flock:
         self._next_command(mask)
         if self.dyn is not None:
             self.dyn = torch.where(mask[:, None, None], self._draw_dynamics(), self.dyn)
+        if self.windy:  # only then: the paper's model draws the same numbers as before wind existed
+            self._draw_wind(mask)
+
+    def _draw_wind(self, mask: Tensor) -> None:
+        """A new steady wind per flock in ``mask`` and its gusts from their stationary distribution."""
+        sc, b, dev = self.scenario_cfg, self.batch_size, self.device
+        u = torch.rand(b, 2, generator=self.generator, device=dev, dtype=self.dtype)
+        speed, heading = sc.wind_max * u[:, 0], 2 * math.pi * u[:, 1]  # heading: where it blows to
+        wind = torch.stack((speed * torch.cos(heading), speed * torch.sin(heading)), dim=-1)
+        self.wind = torch.where(mask[:, None], wind, self.wind)
+        g = torch.randn(self.gust.shape, generator=self.generator, device=dev, dtype=self.dtype) * sc.gust_sigma
+        self.gust = torch.where(mask[:, None, None], g, self.gust)
+
+    def set_wind(self, wind: Tensor) -> None:
+        """Set every flock's steady wind ``[B, 2]`` or ``[2]`` (east, north) [m/s] by hand, e.g. to test
+        a known wind; the episode keeps it until the next reset draws one (with ``wind_max > 0``)."""
+        self.wind = torch.as_tensor(wind, device=self.device, dtype=self.dtype).expand(self.batch_size, 2).clone()
+        self.windy = True
+
+    def _wind_step(self) -> Tensor:
+        """``[B, 1+N, 2]`` the wind each UAV flies in over the coming step: the steady wind plus its
+        gust, which then moves on as an Ornstein-Uhlenbeck process (exact discretization over dt)."""
+        sc = self.scenario_cfg
+        out = self.wind[:, None, :] + self.gust
+        if sc.gust_sigma > 0:
+            a = math.exp(-self.sim_cfg.dt / sc.gust_tau)
+            noise = torch.randn(self.gust.shape, generator=self.generator, device=self.device, dtype=self.dtype)
+            self.gust = a * self.gust + sc.gust_sigma * math.sqrt(1 - a * a) * noise
+        return out
 
     def _nominal_dynamics(self) -> Tensor:
         c = self.sim_cfg
@@ -366,7 +400,10 @@ class Flock:
         sp_l = self.leader_command if self.preview else self.leader.setpoints(self)  # [B, 2]
         b, m = self.state.shape[:2]
         eta = torch.randn(3, m, b, generator=self.generator, device=self.device, dtype=self.dtype)
-        return sp_l, eta.permute(2, 1, 0) * self._sigma
+        eta = eta.permute(2, 1, 0) * self._sigma
+        if self.windy:  # eq. (1) rows 1-2 with wind: ground velocity = v (cos psi, sin psi) + wind + eta
+            eta = batch_fastest(torch.cat((eta[..., :2] + self._wind_step(), eta[..., 2:]), dim=-1))
+        return sp_l, eta
 
     def commit(self, state: Tensor, setpoint: Tensor, t: Tensor, active: Tensor, joined_any: bool) -> Membership:
         """Install the state after a step's physics and squad ``active``, spawning the followers that

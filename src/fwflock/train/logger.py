@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -27,10 +29,12 @@ class RunLogger:
         self.fields: list[str] | None = None
         self._rows: list[dict[str, str]] = []
         if start_episode > 0 and self.csv_path.exists():
-            with open(self.csv_path, newline="") as fh:
-                reader = csv.DictReader(fh)
-                self.fields = reader.fieldnames
-                self._rows = [r for r in reader if int(r["episode"]) <= start_episode]
+            text = self.csv_path.read_text()
+            if text and not text.endswith("\n"):  # a row torn by a kill mid-write: never part of a checkpoint
+                text = text[: text.rfind("\n") + 1]
+            reader = csv.DictReader(io.StringIO(text, newline=""))
+            self.fields = reader.fieldnames
+            self._rows = [r for r in reader if int(r["episode"]) <= start_episode]
             self._rewrite()
         elif self.csv_path.exists():
             self.csv_path.unlink()
@@ -40,14 +44,18 @@ class RunLogger:
                 f"| {k}.{kk} | {vv} |" for k, v in config.items() if isinstance(v, dict) for kk, vv in v.items()
             )
             self.tb.add_text("hyperparameters", table)
-            (self.folder / "config.json").write_text(json.dumps(config, indent=2))
+            tmp = self.folder / ".config.json.tmp"
+            tmp.write_text(json.dumps(config, indent=2))
+            os.replace(tmp, self.folder / "config.json")
 
     def _rewrite(self) -> None:
-        with open(self.csv_path, "w", newline="") as fh:
+        tmp = self.csv_path.with_name(f".{CSV_NAME}.tmp")
+        with open(tmp, "w", newline="") as fh:
             if self.fields:
                 w = csv.DictWriter(fh, fieldnames=self.fields)
                 w.writeheader()
                 w.writerows(self._rows)
+        os.replace(tmp, self.csv_path)
 
     def log(self, episode: int, values: dict[str, float]) -> None:
         """Append one row (CSV) and one point per scalar (TensorBoard) at ``episode``."""

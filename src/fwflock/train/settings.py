@@ -36,6 +36,9 @@ PRESETS: dict[str, TrainConfig] = {
     # `scaled` trained behind a mix of leaders and bigger squads (PRESET_ENV): what the ablations in
     # docs/research.md found helps behind any leader and in squads up to 20. Ours.
     "robust": TrainConfig(reward_scale=0.01),
+    # `robust` in wind: a steady wind of 0-10 m/s per episode and moderate gusts (PRESET_ENV). The
+    # followers observe what the paper's do (domain randomization). Ours.
+    "robust_wind": TrainConfig(reward_scale=0.01),
     # Minutes: a short run that learns visibly on a laptop (`fwflock reproduce --preset quick`, the
     # learning test). Algorithm 1 unchanged; ours are the constant exploration and a reward scale that
     # lets the critic reach the returns' scale quickly (see README, "Reward scale").
@@ -69,6 +72,13 @@ PRESET_ENV: dict[str, dict[str, Any]] = {
     # Per episode, the paper's random leader or a random pre-planned path (each with probability
     # 1/2), and squads of 3 to 20 followers instead of 3 to 10.
     "robust": {"leader": "mixture", "leader_mixture": (("random", 0.5), ("path", 0.5)), "max_followers": 20},
+    "robust_wind": {
+        "leader": "mixture",
+        "leader_mixture": (("random", 0.5), ("path", 0.5)),
+        "max_followers": 20,
+        "wind_max": 10.0,
+        "gust_sigma": 1.5,
+    },
 }
 """Environment settings (SimConfig/ScenarioConfig/RewardConfig fields) that a preset changes; ``--set`` wins."""
 

@@ -289,9 +289,14 @@ def metrics_digest(folder: Path, episode: int) -> str:
     if not path.exists():
         return ""
     lines = path.read_bytes().splitlines(keepends=True)
-    kept = lines[:1] + [
-        ln for ln in lines[1:] if ln.split(b",", 1)[0].strip().isdigit() and int(ln.split(b",", 1)[0]) <= episode
-    ]
+    if lines and not lines[-1].endswith(b"\n"):  # torn by a kill mid-write, after the checkpoint
+        lines.pop()
+
+    def logged_by(line: bytes) -> bool:
+        first = line.split(b",", 1)[0].strip()
+        return first.isdigit() and int(first) <= episode
+
+    kept = lines[:1] + [ln for ln in lines[1:] if logged_by(ln)]
     return hashlib.blake2b(b"".join(kept), digest_size=16).hexdigest()
 
 
