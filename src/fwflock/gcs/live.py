@@ -141,10 +141,10 @@ class LiveFlight:
     ) -> None:
         self.cfg, self.highfi, self.seed = cfg or GcsConfig(), highfi or HighFiConfig(), seed
         self.lock = threading.Lock()
-        self.recorder = Recorder(record) if record is not None else None
         self.shield_cfg = shield
         self.link_cfg = links if links is not None and not links.perfect else None
-        self.set_controller(checkpoint)
+        self.set_controller(checkpoint)  # a bad controller fails before the recording folder is made
+        self.recorder = Recorder(record) if record is not None else None
         self.world = self.policy_sim  # the dynamics the squad flies: the first controller's SimConfig
         self.scenario = dataclasses.replace(ScenarioConfig(), max_followers=self.cfg.max_followers)
         self.reset()
