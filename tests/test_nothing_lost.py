@@ -64,6 +64,8 @@ CASES = [
     (["evaluate", "--controller", "rule", "--followers", "100000"], "--followers must be integers in [1, 200]"),
     (["evaluate", "--controller", "rule", "--episodes", "1000000000"], "--episodes must be in [1, 100000]"),
     (["highfi", "--checkpoint", "semp", "--duration", "1e15"], "HighFiConfig.duration"),
+    (["squad", "--checkpoint", "semp", "--initial", "500"], "at most 200"),
+    (["robustness", "--followers", "100000"], "--followers must be integers in [1, 200]"),
     # --set that fights the command's own options
     (["fly", "--followers", "3", "--set", "max_followers=1"], "--set max_followers"),
     (["fly", "--steps", "3", "--set", "max_steps=1"], "--set max_steps"),

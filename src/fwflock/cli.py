@@ -446,6 +446,11 @@ def _cmd_squad(args: argparse.Namespace) -> int:
 
     if args.initial < 1 or args.join < 0 or args.steps < 1:
         raise ConfigError("--initial must be >= 1, --join >= 0 and --steps >= 1")
+    if args.initial + args.join > MAX_FLOCK or args.steps > MAX_STEPS:
+        raise ConfigError(
+            f"--initial + --join must be at most {MAX_FLOCK} and --steps at most {MAX_STEPS} "
+            f"(got {args.initial + args.join} and {args.steps})"
+        )
     if args.join and not 1 <= args.join_at < args.steps:
         raise ConfigError(f"--join-at must be in [1, {args.steps - 1}] (got {args.join_at})")
     torch.set_num_threads(args.threads)
@@ -671,11 +676,14 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     from fwflock.safety.robustness import robustness
 
     leaders = _leaders(args.leader)
-    if not args.followers or min(args.followers) < 1:
-        raise ConfigError(f"--followers must be integers >= 1 (got {args.followers})")
-    for flag, val in (("--episodes", args.episodes), ("--steps", args.steps), ("--workers", args.workers)):
-        if val < 1:
-            raise ConfigError(f"{flag} must be >= 1 (got {val})")
+    if not args.followers or min(args.followers) < 1 or max(args.followers) > MAX_FLOCK:
+        raise ConfigError(f"--followers must be integers in [1, {MAX_FLOCK}] (got {args.followers})")
+    for flag, val, hi in (
+        ("--episodes", args.episodes, 100_000), ("--steps", args.steps, MAX_STEPS), ("--workers", args.workers, 256)
+    ):  # fmt: skip
+        if not 1 <= val <= hi:
+            raise ConfigError(f"{flag} must be in [1, {hi}] (got {val})")
+    checks.memory(_evaluation_bytes(max(args.followers), args.episodes), "one cell of this grid")
     for name in args.checkpoint:
         if name != "rule":
             load_policy(name)  # a bad one fails before any work
