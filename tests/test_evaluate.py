@@ -241,3 +241,45 @@ def test_squad_with_the_straight_leader_flies_wings_level(tmp_path):
         len({r["v"] for r in rows[5:]}) == 1
         or max(float(r["v"]) for r in rows) - min(float(r["v"]) for r in rows) < 1e-3
     )
+
+
+def test_bootstrap_interval_and_iqm_on_tables_with_known_answers():
+    import numpy as np
+
+    from fwflock.eval.stats import bootstrap_interval, iqm, summarize_seeds
+
+    assert bootstrap_interval(np.full((3, 50), 2.5)) == (2.5, 2.5)  # no spread: the point
+    assert iqm(np.arange(8)) == 3.5  # the middle four of 0..7
+    assert iqm(np.array([0, 1, 2, 3, 100])) == 2.0  # an outlier does not move it
+    rng = np.random.default_rng(0)
+    # iid N(mu, 1) over 3 seeds x 200 flocks: the interval's half-width is about 1.96 / sqrt(600)
+    lo, hi = bootstrap_interval(rng.normal(1.0, 1.0, size=(3, 200)))
+    assert lo < 1.0 < hi and abs((hi - lo) / 2 - 1.96 / np.sqrt(600)) < 0.03
+    # a seed effect widens it: seeds at -1, 0, +1 around the same flocks
+    seeded = rng.normal(0.0, 0.1, size=(3, 200)) + np.array([[-1.0], [0.0], [1.0]])
+    slo, shi = bootstrap_interval(seeded)
+    assert shi - slo > 1.0  # the spread between seeds, not the 0.02 of the flocks alone
+    # coverage: about 95 % of the intervals hold the true mean
+    hits = sum(lo <= 0.0 <= hi for lo, hi in (bootstrap_interval(rng.normal(size=(3, 40)), reps=400, seed=k)
+                                              for k in range(200)))  # fmt: skip
+    assert 0.88 <= hits / 200 <= 0.99
+    s = summarize_seeds(np.array([[1.0, 2.0], [3.0, 4.0]]))
+    assert s["mean"] == 2.5 and s["seed_means"] == [1.5, 3.5] and s["seeds"] == 2 and s["flocks"] == 2
+
+
+def test_compare_takes_several_files_per_method_and_reports_intervals(tmp_path, capsys):
+    out = tmp_path / "c.json"
+    argv = ["compare", "--checkpoint", "rule", "two=semp,cnnmp", "--leader", "random", "--followers", "3",
+            "--episodes", "4", "--steps", "6", "--no-progress", "--json", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "| leader | n | rule | two |" in text and "over training seeds" in text and "two (2 seeds)" in text
+    doc = json.loads(out.read_text())
+    row = doc["results"]["two"][0]
+    seeds = doc["per_seed"]["two"]
+    assert list(seeds) == ["semp", "cnnmp"]
+    means = [seeds[f][0]["reward_mean"] for f in seeds]
+    assert row["reward_mean"] == pytest.approx(sum(means) / 2)  # equal flocks per seed: the pooled mean
+    o = row["over_seeds"]["reward"]
+    assert o["ci_low"] <= o["mean"] <= o["ci_high"] and o["seed_means"] == pytest.approx(means)
+    assert main([*argv[:3], "=semp", *argv[4:-2]]) == 2  # a method needs a name

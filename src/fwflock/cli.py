@@ -392,6 +392,27 @@ OUT_FOLDERS = ("fly", "squad", "highfi", "highfi-check", "highfi-fit", "robustne
 OUT_FILES = ("export",)
 
 
+def _methods(names: list[str]) -> dict[str, list[str]]:
+    """``--checkpoint`` entries as {method: its policy files}: ``NAME=A,B,C`` (several training seeds),
+    a training folder holding several runs (one method, each run a seed), or one file or name."""
+    out: dict[str, list[str]] = {}
+    for entry in names:
+        name, sep, files = entry.partition("=")
+        if sep:
+            paths = [f for f in files.split(",") if f]
+            if not name or not paths:
+                raise ConfigError(f"--checkpoint NAME=FILE[,FILE...] needs a name and files (got {entry!r})")
+        elif Path(entry).is_dir() and not (Path(entry) / "actor.safetensors").exists():
+            runs = sorted(str(p.parent) for p in Path(entry).glob("*/actor.safetensors"))
+            name, paths = (Path(entry).name, runs) if len(runs) > 1 else (entry, [entry])
+        else:
+            name, paths = entry, [entry]
+        if name in out:
+            raise ConfigError(f"--checkpoint names {name!r} twice")
+        out[name] = paths
+    return out
+
+
 def _cmd_compare(args: argparse.Namespace) -> int:
 
     from fwflock.config import RewardConfig, SimConfig
@@ -401,26 +422,29 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
     leaders, path = _evaluation_args(args)
     shield, links = _shield_config(args), _link_config(args)
-    names = args.checkpoint or ["rule", *sorted(p.stem for p in SHIPPED.glob("*.safetensors"))]
+    methods = _methods(args.checkpoint or ["rule", *sorted(p.stem for p in SHIPPED.glob("*.safetensors"))])
     sources = {}
-    for name in names:  # load every policy first, so that a bad one fails before any work
-        if name == "rule":
-            sources[name] = (rule_controller(SimConfig(), RewardConfig()), SimConfig(), RewardConfig())
-        else:
-            pol = load_policy(name)
-            sources[name] = (as_controller(pol.actor), pol.sim, pol.reward)
-    results = {}
+    for name, files in methods.items():  # load every policy first, so that a bad one fails before any work
+        for file in files:
+            if file == "rule":
+                sources[name, file] = (rule_controller(SimConfig(), RewardConfig()), SimConfig(), RewardConfig())
+            else:
+                pol = load_policy(file)
+                sources[name, file] = (as_controller(pol.actor), pol.sim, pol.reward)
+    per_file = {}
     with _cells_bar(len(sources) * len(leaders) * len(args.followers), args.no_progress) as bar:
-        for name, (ctrl, sim, reward) in sources.items():
+        for (name, file), (ctrl, sim, reward) in sources.items():
             bar.set_description(name)
-            results[name] = evaluate_table(
+            per_file[name, file] = evaluate_table(
                 ctrl, args.followers, args.episodes, args.steps, args.seed, sim, reward, leaders, shield, links,
-                bar.update,
+                bar.update, per_episode=len(methods[name]) > 1,
             )  # fmt: skip
+    results = {name: _pooled([per_file[name, f] for f in files]) for name, files in methods.items()}
     extras = (", shielded" if shield else "") + ("" if links.perfect else f", links {_describe(links)}")
+    seeded = [name for name, files in methods.items() if len(files) > 1]
     print(
         f"# {args.episodes} flocks per (leader, n), {args.steps} steps, seed {args.seed}{extras}; deterministic "
-        "actions; means over flocks"
+        "actions; means over flocks" + (" and training seeds" if seeded else "")
     )
     for title, metric, digits in (
         ("reward per follower-step, eq. (9)", "reward", 2),
@@ -431,11 +455,57 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     ):
         print(f"\n## {title}\n")
         print(format_comparison(results, metric, digits))
+    if seeded:
+        print(_seed_table(results, seeded))
     if path is not None:
-        doc = {"seed": args.seed, "episodes": args.episodes, "steps": args.steps, "results": results}
+        doc = {
+            "seed": args.seed, "episodes": args.episodes, "steps": args.steps, "results": results,
+            "per_seed": {name: {f: per_file[name, f] for f in methods[name]} for name in seeded},
+        }  # fmt: skip
         path.write_text(json.dumps(doc, indent=2))
         print(f"\njson: {path}")
     return 0
+
+
+def _pooled(tables: list[list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """One method's rows from its seeds' rows: each metric's mean over seeds and flocks, and, with
+    several seeds, ``over_seeds`` (mean, 95 % bootstrap interval, IQM; :mod:`fwflock.eval.stats`)."""
+    import numpy as np
+
+    from fwflock.eval.evaluate import METRICS
+    from fwflock.eval.stats import summarize_seeds
+
+    if len(tables) == 1:
+        return tables[0]
+    rows = []
+    for cells in zip(*tables):
+        row = {k: cells[0][k] for k in ("leader", "followers", "episodes", "steps")}
+        row["over_seeds"] = {}
+        for m in METRICS:
+            scores = np.array([c["per_episode"][m] for c in cells])  # [seeds, flocks]
+            row[f"{m}_mean"] = float(scores.mean())
+            row[f"{m}_var"] = float(scores.var())
+            if m in ("reward", "collision_rate", "mean_rho"):
+                row["over_seeds"][m] = summarize_seeds(scores)
+        rows.append(row)
+    return rows
+
+
+def _seed_table(results: dict[str, list[dict[str, Any]]], seeded: list[str]) -> str:
+    lines = [
+        "\n## over training seeds: reward mean [95 % bootstrap interval over seeds x flocks], IQM\n",
+        "| leader | n | "
+        + " | ".join(f"{m} ({results[m][0]['over_seeds']['reward']['seeds']} seeds)" for m in seeded)
+        + " |",
+        "|---|---|" + "---|" * len(seeded),
+    ]
+    for k, row in enumerate(results[seeded[0]]):
+        cells = []
+        for m in seeded:
+            o = results[m][k]["over_seeds"]["reward"]
+            cells.append(f"{o['mean']:.2f} [{o['ci_low']:.2f}, {o['ci_high']:.2f}], IQM {o['iqm']:.2f}")
+        lines.append(f"| {row['leader']} | {row['followers']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def _cmd_squad(args: argparse.Namespace) -> int:
@@ -898,8 +968,11 @@ def build_parser() -> argparse.ArgumentParser:
         "compare", help="the rule controller and policies side by side behind each leader (default: suite)"
     )
     cp.add_argument(
-        "--checkpoint", nargs="+", help="policies to compare; 'rule' is the rule controller (default: rule + shipped)"
-    )
+        "--checkpoint", nargs="+",
+        help="policies to compare; 'rule' is the rule controller (default: rule + shipped). NAME=A,B,C, or a "
+        "training folder of several runs, is one method over several training seeds: its mean, a 95 %% bootstrap "
+        "interval over seeds x flocks and its IQM",
+    )  # fmt: skip
     cp.add_argument("--leader", nargs="+", default=["suite"], help="leader(s), or 'suite' (default)")
     cp.add_argument("--followers", type=int, nargs="+", default=[6], help="squad sizes n")
     cp.add_argument("--episodes", type=int, default=50, help="flocks per (leader, n)")

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor, nn
@@ -227,9 +227,11 @@ def evaluate_table(
     shield: ShieldConfig | None = None,
     links: LinkConfig | None = None,
     on_cell: Callable[[], object] | None = None,
-) -> list[dict[str, float | int | str]]:
+    per_episode: bool = False,
+) -> list[dict[str, Any]]:
     """:func:`evaluate_policy` for each leader and each n: the ``results`` rows of ``fwflock evaluate``.
-    ``on_cell`` is called after each (leader, n), for a progress bar."""
+    ``on_cell`` is called after each (leader, n), for a progress bar. ``per_episode`` adds each row's
+    per-flock values of every metric (``row["per_episode"][metric]``, a list), for intervals over seeds."""
     rows = []
     for name in leaders:
         for n in followers:
@@ -237,6 +239,8 @@ def evaluate_table(
                 policy, n, episodes, steps, seed, sim, reward, leader=name, shield=shield, links=links
             )
             rows.append({"leader": name, "followers": n, "episodes": episodes, "steps": steps, **summarize(res)})
+            if per_episode:
+                rows[-1]["per_episode"] = {m: getattr(res, m).tolist() for m in METRICS}
             if on_cell is not None:
                 on_cell()
     return rows
