@@ -210,7 +210,7 @@ class ScenarioConfig:
     ``DYNAMICS_FIELDS``. ``'x8'`` names ``X8_DYNAMICS``, the ranges between eq. (1)'s defaults and
     the X8 fitted in JSBSim. Empty (the default): the fixed model of ``SimConfig``. Ours."""
     wind_max: float = 0.0
-    """Steady wind per episode: speed uniform in [0, wind_max] [m/s], direction uniform, the same for
+    """Steady wind per episode [m/s]: speed uniform between 0 and wind_max, direction uniform, the same for
     every UAV of a flock and held for the episode. Ground velocity = air velocity + wind, in eq. (1)'s
     rows 1-2 for every UAV, the leader included. 0 (the default): the paper's model, no wind. Ours."""
     gust_sigma: float = 0.0
