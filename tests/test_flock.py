@@ -235,3 +235,20 @@ def test_wind_per_episode_and_gusts_are_drawn_as_configured():
     corr = float((g0 * g1).mean() / (g0.std() * g1.std()))
     assert abs(corr - math.exp(-1.0 / 5.0)) < 0.02  # the OU correlation over one 1 s step
     assert Flock(2, SimConfig(), ScenarioConfig(), seed=3).windy is False  # the default: the paper's calm
+
+
+def test_a_steady_wind_common_to_the_flock_changes_no_observation_or_reward():
+    """Every follower's observation (eqs. 2-3) and reward (eqs. 6-8) is relative to the leader and the
+    others, and a wind common to the flock moves them all alike: behind the paper's random leader,
+    only gusts (different for each UAV) change what the followers see."""
+    calm, windy = FlockEnv(4, seed=5), FlockEnv(4, seed=5)
+    calm.reset()
+    windy.reset()
+    windy.flock.set_wind(torch.tensor([6.0, -8.0]))
+    g = torch.Generator().manual_seed(1)
+    for _ in range(30):
+        a = (torch.rand(4, calm.n_slots, 2, generator=g) * 2 - 1) * calm.flock.action_high
+        rc, rw = calm.step(a), windy.step(a)
+        assert torch.allclose(rc.obs.s_e, rw.obs.s_e, atol=1e-3) and torch.allclose(rc.obs.s_o, rw.obs.s_o, atol=1e-3)
+        assert torch.allclose(rc.reward.total, rw.reward.total, atol=1e-3)
+    assert not torch.allclose(calm.flock.state[..., :2], windy.flock.state[..., :2], atol=100.0)  # 240 m apart
