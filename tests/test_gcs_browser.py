@@ -34,13 +34,14 @@ def test_the_page_draws_the_squad_and_flies_the_leader(served, tmp_path):
     assert shutil.which(chromium_path())
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=chromium_path(), args=["--no-sandbox"])
+        landing = browser.new_page()  # without the token: the landing page only (its 401 is expected)
+        landing.goto(server.base)
+        assert "open the URL printed in the terminal" in landing.content()
+        landing.close()
         page = browser.new_page(viewport={"width": 1200, "height": 800})
         errors = []
         page.on("pageerror", lambda e: errors.append(str(e)))
         page.on("console", lambda m: errors.append(m.text) if m.type in ("error", "warning") else None)
-        page.goto(server.base)  # without the token: the landing page only
-        assert "open the URL printed in the terminal" in page.content()
-        errors.clear()  # the landing page's 401
         page.goto(server.url)  # the printed URL: the token goes into a cookie, the page loads
         assert page.url == server.base
         page.wait_for_function("() => window.gcs && window.gcs.draws > 10 && window.gcs.last.followers.length === 4")
