@@ -25,9 +25,10 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from fwflock.config import ConfigError, LinkConfig, ShieldConfig
+from fwflock.config import ConfigError, LinkConfig
 from fwflock.eval.evaluate import CollisionEvent, evaluate_policy
 from fwflock.eval.policy import load_policy
+from shield_research import ResearchShieldConfig
 
 OFF = {"react": "off"}
 """Each of the first variants changes one setting of ``react off`` (the others' coming action held)."""
@@ -70,7 +71,7 @@ def run(
     rows = []
     chosen = [VARIANTS[k] for k in pick] if pick else VARIANTS
     for name, over in tqdm(chosen, desc="variants"):
-        shield = None if over is None else ShieldConfig(**over)
+        shield = None if over is None else ResearchShieldConfig(**over)
         found: list[CollisionEvent] | None = [] if events and shield is not None else None
         r = evaluate_policy(
             pol.actor, n, episodes, 180, seed, pol.sim, pol.reward, leader=leader, shield=shield, links=links,

@@ -290,7 +290,7 @@ def _evaluation_bytes(n: int, episodes: int) -> int:
 
 
 def _add_shield(p: argparse.ArgumentParser, links: bool = False, switch: bool = True) -> None:
-    from fwflock.config import DOUBTS, MANOEUVRES, REACTS, ShieldConfig
+    from fwflock.config import REACTS, ShieldConfig
 
     d = ShieldConfig()
     if switch:
@@ -301,20 +301,9 @@ def _add_shield(p: argparse.ArgumentParser, links: bool = False, switch: bool = 
         "--shield-stale-margin", type=float, default=d.stale_margin, help="margin added per step of a state's age [m]"
     )
     p.add_argument(
-        "--shield-manoeuvre", choices=MANOEUVRES, default=d.manoeuvre, help="which safe candidate flies (ShieldConfig)"
-    )
-    p.add_argument(
         "--shield-react", choices=REACTS, default=d.react,
-        help="doubt the others' coming action: in the manoeuvre (fallback), with a plan agreed by a close pair "
-        "(agreed), also in taking over (always); see ShieldConfig.react",
-    )  # fmt: skip
-    p.add_argument(
-        "--shield-doubt", choices=DOUBTS, default=d.doubt,
-        help="behind a stale state, doubt age + 1 actions of the other's (age) or only the coming one (step)",
-    )  # fmt: skip
-    p.add_argument(
-        "--shield-agree-age", type=int, default=d.agree_age,
-        help="with --shield-react agreed: the most steps of the partner's flight left to guess for a joint plan",
+        help="doubt the others' coming action in the manoeuvre (fallback), also in taking over (always), "
+        "or not (off); see ShieldConfig.react",
     )  # fmt: skip
     if links:
         _add_links(p)
@@ -340,18 +329,20 @@ def _add_intent(p: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
+SHIELD_CONFIG = None
+"""The config type that ``--shield`` builds (None: :class:`fwflock.config.ShieldConfig`); the
+research variants in ``experiments/shield_research.py`` put theirs here."""
+
+
 def _shield_config(args: argparse.Namespace):
     """The ShieldConfig that ``--shield`` asks for, or None (validated either way)."""
     from fwflock.config import ShieldConfig
 
-    cfg = ShieldConfig(
+    cfg = (SHIELD_CONFIG or ShieldConfig)(
         margin=args.shield_margin,
         horizon=args.shield_horizon,
         stale_margin=args.shield_stale_margin,
-        manoeuvre=args.shield_manoeuvre,
         react=args.shield_react,
-        doubt=args.shield_doubt,
-        agree_age=args.shield_agree_age,
     )
     return cfg if getattr(args, "shield", True) else None
 
@@ -530,7 +521,7 @@ def _cmd_squad(args: argparse.Namespace) -> int:
     if (shield := _shield_config(args)) is not None:
         from fwflock.safety.shield import Shield
 
-        guard = Shield(sim, shield)
+        guard = Shield.build(sim, shield)
         ctrl = guard.wrap(ctrl, record=True)
         what += ", shielded"
     flight = fly_squad(ctrl, sim, reward, args.seed, args.initial, args.join, args.join_at, args.steps, args.leader)

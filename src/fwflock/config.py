@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 ROLL_MODELS = ("first_order", "second_order")
 DTYPES = ("float32", "float64")
@@ -469,12 +469,8 @@ class HighFiConfig:
         )
 
 
-REACTS = ("off", "fallback", "tiered", "agreed", "always")
+REACTS = ("off", "fallback", "always")
 """Where the shield doubts the others' coming action (:attr:`ShieldConfig.react`)."""
-MANOEUVRES = ("nearest", "right")
-"""The shield's choices among safe candidates (:attr:`ShieldConfig.manoeuvre`)."""
-DOUBTS = ("age", "step")
-"""How far the shield doubts the others' coming action behind a stale state (:attr:`ShieldConfig.doubt`)."""
 
 
 @dataclass(frozen=True)
@@ -501,11 +497,6 @@ class ShieldConfig:
     """Candidate airspeed actions: this many, evenly over [-a_v, a_v]."""
     stale_margin: float = 2.0
     """Margin added per step of age of another follower's last received state [m]."""
-    manoeuvre: str = "nearest"
-    """Which safe candidate flies when the shield takes over: ``nearest`` the policy's action, or
-    ``right``: a right turn (roll action +a_r, the airspeed action nearest the policy's) whenever one
-    keeps the margin, else the nearest safe one. Both followers of a head-on or crossing pair then
-    turn right, as in the rules of the air, without having to see each other's choice."""
     stale_levels: int = 1
     """Hypotheses per axis for another follower whose state is ``age`` steps old: it may have
     changed its roll and airspeed setpoints by up to ``age`` actions since, so the prediction flies
@@ -514,35 +505,19 @@ class ShieldConfig:
 
     react: str = "fallback"
     """Whether the prediction also doubts the others' coming action, which no link can carry (each
-    follower chooses it at the same moment): ``off`` they hold (or fly their sent intent); with
-    ``fallback`` or ``always`` each other follower also flies each of ``max(stale_levels, 3)`` x as
-    many roll and airspeed changes of up to one action more than its age allows, and the closest
-    counts, when the shield chooses its manoeuvre (``fallback``, the default) or also when it
-    decides whether to take over (``always``, which takes over far more often). The manoeuvre is
-    then the best against whatever the other does. ``tiered`` chooses it in three tiers: the one
-    nearest the policy's action among those that keep ``margin`` against every reply; else, among
-    those that keep it if the others hold, the one with the widest worst case; else the one with
-    the widest separation if they hold (``fallback`` goes straight to the widest worst case).
-    ``agreed`` is ``fallback`` but for a pair each of whom is the other's closest (all holding):
-    when no candidate keeps ``margin`` against every reply, it flies its half of the joint plan that
-    both compute from the states they have of each other and of everyone around them, the grid
-    pair of actions that keeps the two ``margin`` apart and clear of the rest against their worst
-    reply by the least change, else the widest (:meth:`fwflock.safety.shield.Shield.joint`)."""
+    follower chooses it at the same moment): ``off``: they hold (or fly their sent intent); with
+    ``fallback`` (the default) or ``always`` each other follower also flies each of
+    ``max(stale_levels, 3)`` x as many roll and airspeed changes of up to one action more than its
+    age allows, and the closest counts, when the shield chooses its manoeuvre (``fallback``) or also
+    when it decides whether to take over (``always``: it takes over far more often, for a user who
+    would rather trade reward for room). The manoeuvre is then the best against whatever the other
+    does. See docs/safety.md."""
 
-    doubt: str = "age"
-    """How far the others' coming action is doubted behind a stale state, with ``react``: ``age``
-    (the default) by as many actions as the state is old, plus one, the most it may have changed
-    since; ``step`` by one action whatever the age (the coming step only: what it did since is left
-    to dead reckoning and ``stale_margin``)."""
-
-    agree_age: int = 0
-    """With ``react = "agreed"``, the most steps of the partner's flight that the follower's state
-    of it may leave to guess (:meth:`fwflock.safety.links.Links.others_age`) for the pair to fly a
-    joint plan; beyond, ``fallback``. 0: only states it knows every step of (fresh, or carried
-    forward on the partner's sent intent), where the two views agree but for disturbances."""
+    reacts: ClassVar[tuple[str, ...]] = REACTS
+    """The accepted values of :attr:`react` (a research subclass may widen them)."""
 
     def __post_init__(self) -> None:
-        c = "ShieldConfig"
+        c = type(self).__name__
         _check(
             _finite(self.margin) and 0 < self.margin <= 100, c, "margin", "a finite distance in (0, 100] m", self.margin
         )
@@ -551,13 +526,7 @@ class ShieldConfig:
             _finite(self.resolution) and 0 < self.resolution <= self.horizon,
             c, "resolution", f"in (0, horizon = {self.horizon}] s", self.resolution,
         )  # fmt: skip
-        _check(self.manoeuvre in MANOEUVRES, c, "manoeuvre", f"one of {', '.join(MANOEUVRES)}", self.manoeuvre)
-        _check(self.react in REACTS, c, "react", f"one of {', '.join(REACTS)}", self.react)
-        _check(self.doubt in DOUBTS, c, "doubt", f"one of {', '.join(DOUBTS)}", self.doubt)
-        _check(
-            isinstance(self.agree_age, int) and 0 <= self.agree_age <= 30, c, "agree_age", "an integer in 0..30 steps",
-            self.agree_age,
-        )  # fmt: skip
+        _check(self.react in self.reacts, c, "react", f"one of {', '.join(self.reacts)}", self.react)
         for name in ("roll_levels", "speed_levels", "stale_levels"):
             v = getattr(self, name)
             _check(isinstance(v, int) and 1 <= v <= 9, c, name, "an integer in 1..9", v)

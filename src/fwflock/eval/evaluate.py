@@ -139,7 +139,7 @@ def evaluate_policy(
         sc = dataclasses.replace(sc, leader=leader)
     env = FlockEnv(episodes, sim, sc, reward, seed=seed)
     obs = env.reset()
-    guard = Shield(env.flock.sim_cfg, shield) if shield is not None else None
+    guard = Shield.build(env.flock.sim_cfg, shield) if shield is not None else None
     radio = Links(links, seed=seed) if links is not None and not links.perfect else None
     if radio is not None:
         radio.reset(env.flock)

@@ -155,7 +155,7 @@ class LiveFlight:
         self.actor, self.policy_sim, self.reward_cfg, self.controller = follower_actor(checkpoint)
         self.checkpoint = str(checkpoint)
         self.high = torch.tensor(action_bounds(self.policy_sim))
-        self.shield = Shield(self.policy_sim, self.shield_cfg) if self.shield_cfg is not None else None
+        self.shield = Shield.build(self.policy_sim, self.shield_cfg) if self.shield_cfg is not None else None
 
     def reset(self) -> None:
         """Start over: the leader at the origin heading east, wings level at mid airspeed, and

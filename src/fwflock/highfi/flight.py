@@ -109,7 +109,7 @@ def fly_highfi(
     n = cfg.followers
     active = torch.ones(1, n, dtype=torch.bool)
     states, alts, rewards, collided, shielded = [], [], [], [], []
-    guard = Shield(sim, shield) if shield is not None else None
+    guard = Shield.build(sim, shield) if shield is not None else None
     radio = Links(links, seed=seed) if links is not None and not links.perfect else None
 
     def read() -> torch.Tensor:

@@ -12,9 +12,8 @@ and airspeed (constant setpoints), itself flying the candidate action through eq
 - when the policy's action keeps the predicted approach at least ``margin`` from every other
   follower, it flies unchanged;
 - otherwise the follower flies the candidate, among those that keep ``margin``, closest to the
-  policy's action (in units of the box's half-widths; with ``manoeuvre="right"``, a right turn
-  first whenever one keeps the margin); when none does, the one with the widest predicted
-  separation.
+  policy's action (in units of the box's half-widths); when none does, the one with the widest
+  predicted separation.
 
 With imperfect links (:mod:`fwflock.safety.links`) each other follower's state has an age: each step
 of it takes ``stale_margin`` off that follower's predicted distance, and with ``stale_levels`` > 1
@@ -23,18 +22,9 @@ the prediction also flies it with each of a grid of setpoint changes it may have
 With ``ShieldConfig.react`` (default ``fallback``) the manoeuvre is chosen against the others'
 coming action too, which no link carries: each other follower also flies each of 3 x 3 setpoint
 changes of up to one action, the closest counts, and "keeps ``margin``" and "the widest predicted
-separation" are against the other's worst reply (``always``: the decision to take over as well).
-``tiered`` puts a tier between the two: when no candidate keeps ``margin`` against every reply, the
-one with the widest worst case among those that keep it if the others hold, and when none does
-that either, the widest if they hold.
-
-``agreed`` replaces that last resort, for a pair each of whom is the other's closest (every
-follower holding), by a plan both compute alike: each flies its half of the grid pair of actions
-that keeps the two ``margin`` apart, and each clear of everyone else against their worst reply, by
-the least change from holding, or when none does the widest. Separations count in quanta of
-:data:`PLAN_QUANTUM` and ties go by the rules of the air (a right turn first), so that the two
-views, which differ by rounding and by what the links delivered, choose the same plan; nothing is
-sent for it. Its trigger stays each follower's own (its policy's action against the others holding).
+separation" are against the other's worst reply (``always``: the decision to take over as well;
+``off``: the others hold). Research variants of the choice (tiered, a plan agreed by a close pair,
+a right turn first) subclass :class:`Shield` in ``experiments/shield_research.py``.
 
 Geometrically: a follower about to pass another close turns and/or changes speed away, by the
 least change that restores the margin within the horizon. Both followers of a close pair decide
@@ -46,19 +36,16 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
+from typing import ClassVar
 
 import torch
 from torch import Tensor
 
 from fwflock.config import ShieldConfig, SimConfig
-from fwflock.mdp.observation import Observation, others_index
+from fwflock.mdp.observation import Observation
 from fwflock.sim.kinematics import FixedWingKinematics, action_bounds, stack_features
 
 Controller = Callable[[Observation], Tensor]
-
-PLAN_QUANTUM = 0.25
-"""[m] With ``react = "agreed"``, predicted separations closer than this rank alike (a grid the two
-followers of a pair share, so that rounding in their own frames does not split their choice)."""
 
 
 def _own(obs: Observation) -> Tensor:
@@ -77,7 +64,26 @@ def _others(obs: Observation, sim: SimConfig) -> Tensor:
 
 
 class Shield:
-    """``shield(obs, actions) -> (safe actions, intervened)`` for a batch of padded observations."""
+    """``shield(obs, actions) -> (safe actions, intervened)`` for a batch of padded observations.
+
+    A subclass names the config it flies (:attr:`config_type`), and :meth:`build` picks the shield
+    for a config by its type; the hooks :meth:`_doubt` and :meth:`_score` are where variants differ.
+    """
+
+    config_type: ClassVar[type[ShieldConfig]] = ShieldConfig
+    _by_config: ClassVar[dict[type, type[Shield]]] = {}
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        Shield._by_config[cls.config_type] = cls
+
+    @staticmethod
+    def build(sim: SimConfig, cfg: ShieldConfig) -> Shield:
+        """The shield that flies ``cfg``: the registered subclass of the nearest config type."""
+        for t in type(cfg).__mro__:
+            if t in Shield._by_config:
+                return Shield._by_config[t](sim, cfg)
+        return Shield(sim, cfg)
 
     def __init__(self, sim: SimConfig | None = None, cfg: ShieldConfig | None = None) -> None:
         self.sim, self.cfg = sim or SimConfig(), cfg or ShieldConfig()
@@ -90,16 +96,6 @@ class Shield:
         speeds = torch.linspace(-a_v, a_v, c.speed_levels) if c.speed_levels > 1 else torch.zeros(1)
         self.grid = torch.cartesian_prod(rolls, speeds)  # [K, 2]
         self.scale = torch.tensor([a_r, a_v])
-        # react = "agreed": each joint plan's change from holding (in half-widths), and an order between
-        # plans otherwise equal: the rules of the air, a right turn first, then the airspeed held, then slower
-        unit = self.grid / self.scale
-        g = unit.shape[0]
-        order = sorted(range(g), key=lambda k: (-unit[k, 0].item(), abs(unit[k, 1].item()), unit[k, 1].item()))
-        pref = torch.empty(g)
-        pref[order] = torch.arange(g, dtype=pref.dtype)
-        cost = unit.abs().sum(-1)
-        self.plan_cost = cost[:, None] + cost[None, :]  # [G, G]: the lower slot's action, the higher slot's
-        self.plan_order = -(g * pref[:, None] + pref[None, :]) / g**2  # in (-1, 0]
         self.interventions = 0
         self.decisions = 0
         self.record: list[Tensor] | None = None
@@ -121,42 +117,6 @@ class Shield:
         v = (state[..., 4, None] + actions[..., 1]).clamp(sim.v_min, sim.v_max)  # eq. (5)
         start = state[..., None, :].expand(*actions.shape[:-1], 6)
         return self._roll_out(start.contiguous(), torch.stack((phi, v), -1))
-
-    def _partner(self, others: Tensor, partner: Tensor) -> Tensor:
-        """``[B, N, 6]``: row ``partner [B, N]`` of ``others [B, N, J, 6]``."""
-        return others.gather(2, partner[..., None, None].expand(-1, -1, 1, others.shape[-1]))[:, :, 0]
-
-    def joint(self, obs: Observation, partner: Tensor) -> Tensor:
-        """``[B, N, G, G]`` predicted closest approach [m] of each follower to one other follower
-        (``partner [B, N]``, its row in s^o) when the first flies grid action ``g`` and the partner
-        grid action ``h`` (each then holding its setpoints), from the states as received."""
-        own = _own(obs)
-        other = self._partner(_others(obs, self.sim), partner)
-        grid = self.grid.to(own.dtype).expand(*own.shape[:-1], -1, -1)
-        ego, mate = self._fly(own, grid), self._fly(other, grid)  # [S, B, N, G, 2]
-        d = torch.linalg.vector_norm(ego[:, :, :, :, None] - mate[:, :, :, None], dim=-1)
-        return d.amin(0)
-
-    def held_pairs(self, obs: Observation) -> Tensor:
-        """``[B, N, 1+J, 1+J]`` each follower's view of every pair's predicted closest approach [m]
-        when all hold their roll and airspeed, itself first then its s^o rows; +inf on the diagonal
-        and for padded rows."""
-        everyone = torch.cat((_own(obs)[:, :, None], _others(obs, self.sim)), 2)  # [B, N, 1+J, 6]
-        path = self._roll_out(everyone, everyone[..., [3, 4]])  # [S, B, N, 1+J, 2]
-        d = torch.linalg.vector_norm(path[..., :, None, :] - path[..., None, :, :], dim=-1).amin(0)
-        real = torch.cat((torch.ones_like(obs.s_o_mask[..., :1]), obs.s_o_mask), -1)
-        eye = torch.eye(real.shape[-1], dtype=torch.bool)
-        return d.masked_fill(~(real[..., :, None] & real[..., None, :]) | eye, math.inf)
-
-    def partner_clearance(self, obs: Observation, partner: Tensor, age: Tensor | None = None) -> Tensor:
-        """``[B, N, G]`` each follower's view of how close its partner (``partner [B, N]``, its row in
-        s^o) would come to anyone but the two of them, flying each grid action, against their worst
-        reply (:meth:`separation` with ``react``), from the states as received."""
-        others = _others(obs, self.sim)
-        mate = self._partner(others, partner)  # [B, N, 6]
-        mask = obs.s_o_mask.scatter(2, partner[..., None], False)
-        grid = self.grid.to(mate.dtype).expand(*mate.shape[:-1], -1, -1)
-        return self._separation(mate, others, mask, grid, age, True).amin(-1)
 
     def closest_approach(
         self, obs: Observation, actions: Tensor, age: Tensor | None = None, react: bool = False
@@ -191,7 +151,7 @@ class Shield:
         doubt = torch.zeros_like(mask, dtype=dt) if age is None else age.to(dt)  # steps of the other's flight to guess
         levels = cfg.stale_levels
         if react:
-            doubt, levels = (doubt + 1 if cfg.doubt == "age" else torch.ones_like(doubt)), max(levels, 3)
+            doubt, levels = self._doubt(doubt), max(levels, 3)
         if levels > 1 and bool((doubt > 0).any()):
             a_r, a_v = action_bounds(sim)
             unit = torch.linspace(-1.0, 1.0, levels, dtype=dt)
@@ -228,75 +188,28 @@ class Shield:
             cands = torch.cat((a[:, None], grid.expand(a.shape[0], -1, -1)), dim=1)  # [M, 1+K, 2]
             sub_age = None if age is None else age[b, i][:, None]
             per_other = self.separation(sub, cands[:, None], sub_age, react != "off")[:, 0]  # [M, 1+K, J]
-            sep = per_other.amin(-1)  # [M, 1+K]
-            change = ((cands - a[:, None]) / self.scale.to(a.dtype)).abs().sum(-1)
-            if self.cfg.manoeuvre == "right":  # a safe right turn first (roll action +a_r: psi falls, eq. 1)
-                change = change + 100.0 * (cands[..., 0] < self.scale[0].to(a.dtype) - 1e-6)
-            if react == "tiered":
-                # safe and nearest the policy, else safe if the others hold with the widest worst case,
-                # else the widest if they hold
-                held = self.closest_approach(sub, cands[:, None], sub_age)[:, 0]
-                score = torch.where(sep >= m, 2e6 - change, torch.where(held >= m, 1e6 + sep, held))
-            else:
-                # safe and nearest the policy, else widest. `agreed` was measured with 2e6, whose float32
-                # spacing (0.125) merges candidates nearer than that in `change` where 1e6's (0.0625) does not
-                top = 2e6 if react == "agreed" else 1e6
-                score = torch.where(sep >= m, top - change, sep)
-                if react == "agreed":
-                    self._agree(sub, score, per_other, sep, sub_age, i, actions.shape[1])
+            score = self._score(sub, cands, per_other, sub_age, i, actions.shape[1])
             out[b, i] = cands[torch.arange(a.shape[0]), score.argmax(-1)]
             self.interventions += int(b.numel())
         return out, intervene
 
-    def _agree(
-        self, sub: Observation, score: Tensor, per_other: Tensor, sep: Tensor, age: Tensor | None,
-        slot: Tensor, n: int,
-    ) -> None:  # fmt: skip
-        """``react = "agreed"``: rewrites, in place, ``fallback``'s ``score [M, 1+K]`` of each
-        candidate (the highest flies) for the ``M`` followers the shield overrides, ``sub`` their
-        observations, ``per_other [M, 1+K, J]`` each candidate's separation from each other follower
-        against its worst reply and ``sep [M, 1+K]`` the closest of them.
+    def _doubt(self, doubt: Tensor) -> Tensor:
+        """Steps of another follower's flight to guess, with ``react``, from ``doubt [B, N, J]`` its
+        state's age: the age plus the coming step, the most it may have changed since."""
+        return doubt + 1
 
-        A candidate that keeps ``margin`` against every reply wins as with ``fallback``. When none
-        does, and its closest other with everyone holding (:meth:`held_pairs`) has it as its own
-        closest, and its state of that partner leaves at most ``agree_age`` steps to guess, it
-        flies its half of the joint plan both can compute: among the grid's pairs of actions, the
-        one that keeps the two ``margin`` apart (:meth:`joint`) and each of them ``margin`` clear of
-        everyone else against their worst reply (:meth:`partner_clearance` for the partner) by the
-        least change from holding, else the widest (:meth:`_plan_score`), indexed by the pair's
-        slots so that both read the same plan. Otherwise the widest worst case, as ``fallback``."""
-        alone = ~(sep >= self.cfg.margin).any(-1)  # [M]: no candidate is safe against every reply
-        if not alone.any():
-            return
-        pairs = self.held_pairs(sub)[:, 0]  # [M, 1+J, 1+J]: itself first, then its s^o rows
-        partner = pairs[:, 0].argmin(-1) - 1  # [M]: its row in s^o
-        mutual = pairs.gather(1, (1 + partner)[:, None, None].expand(-1, 1, pairs.shape[-1]))[:, 0].argmin(-1) == 0
-        alone &= mutual  # each is the other's closest: both can tell they are a pair
-        if age is not None:  # and its state of the partner leaves at most `agree_age` steps to guess
-            alone &= age[:, 0].gather(1, partner[:, None])[:, 0] <= self.cfg.agree_age
-        if not alone.any():
-            return
-        g = self.grid.shape[0]
-        mine = per_other[:, 1:].scatter(2, partner[:, None, None].expand(-1, g, 1), math.inf).amin(-1)  # [M, G]
-        theirs = self.partner_clearance(sub, partner[:, None], age)[:, 0]  # [M, G]
-        d = self.joint(sub, partner[:, None])[:, 0]  # [M, G, G]: its action, the partner's
-        d = torch.minimum(d, torch.minimum(mine[:, :, None], theirs[:, None, :]))
-        first = slot < others_index(n)[slot, partner]  # its half is the first of the pair's (slot order)
-        plan = torch.where(first[:, None, None], d, d.transpose(1, 2))  # [M, lower slot's, higher slot's]
-        best = self._plan_score(plan).flatten(1).argmax(-1)  # the same for both, up to their views' differences
-        own = 1 + torch.where(first, best // g, best % g)  # [M]: its half, a candidate index
-        rows = alone.nonzero(as_tuple=True)[0]
-        score[rows] = -math.inf
-        score[rows, own[rows]] = 0.0
-
-    def _plan_score(self, d: Tensor) -> Tensor:
-        """The score of each joint plan ``[..., G, G]`` (lower slot's action, higher slot's) from its
-        predicted separation ``d``: those that keep ``margin`` first, by the least change, then the
-        widest; separations counted in whole quanta of :data:`PLAN_QUANTUM`, so that two followers
-        whose views differ by a rounding error rank alike, and ties go by :attr:`plan_order`."""
-        q = torch.floor(d.clamp(max=99.0) / PLAN_QUANTUM)  # whole quanta, at most 396
-        cost, order = self.plan_cost.to(d.dtype), self.plan_order.to(d.dtype)
-        return torch.where(d >= self.cfg.margin, 1e6 - 1e3 * cost, 0.0) + q + order
+    def _score(
+        self, sub: Observation, cands: Tensor, per_other: Tensor, age: Tensor | None, slot: Tensor, n: int
+    ) -> Tensor:
+        """``[M, 1+K]`` the score of each candidate ``cands [M, 1+K, 2]`` (the policy's action first)
+        for the ``M`` followers the shield overrides (``sub`` their observations, ``slot [M]`` their
+        slots of ``n``); the highest flies. ``per_other [M, 1+K, J]``: each candidate's predicted
+        separation from each other follower (against their worst reply with ``react``). Those that
+        keep ``margin`` rank by the least change from the policy's action (in half-widths of the
+        box), above all others, which rank by their separation."""
+        sep = per_other.amin(-1)
+        change = ((cands - cands[:, :1]) / self.scale.to(cands.dtype)).abs().sum(-1)
+        return torch.where(sep >= self.cfg.margin, 1e6 - change, sep)
 
     @property
     def rate(self) -> float:
