@@ -62,13 +62,13 @@ VARIANTS = {
     "engine, fast schedule": "the engine with one update of batch 256 every 4 steps (presets fast, scaled_fast)",
 }
 # (batch size, update every k steps) of each variant: the paper's, except where listed.
-PAPER_SCHEDULE = (PRESETS["paper"].batch_size, PRESETS["paper"].update_every)
-SCHEDULES = {"engine, fast schedule": (PRESETS["fast"].batch_size, PRESETS["fast"].update_every)}
+PAPER_SCHEDULE = (PRESETS["paper"].train.batch_size, PRESETS["paper"].train.update_every)
+SCHEDULES = {"engine, fast schedule": (256, 4)}  # a minibatch of 256 every 4 steps: the same samples per step
 
 
 def _group(embedding: str, runs: int, variant: str) -> Group:
     engine = variant != "eager"
-    cfg = dataclasses.replace(PRESETS["paper"], compile=engine)
+    cfg = dataclasses.replace(PRESETS["paper"].train, compile=engine)
     st = Settings(
         [embedding], list(range(runs)), "paper", cfg, SimConfig(), ScenarioConfig(), RewardConfig(), NetConfig()
     )
@@ -93,7 +93,7 @@ class _NaiveLearner(Learner):
 
 
 def _naive(learner: Learner) -> Learner:
-    cfg = PRESETS["paper"]
+    cfg = PRESETS["paper"].train
     learner.__class__ = _NaiveLearner
     learner.actor_opt = torch.optim.Adam(learner.actor.parameters(), lr=cfg.lr_actor, foreach=False)
     learner.critic_opt = torch.optim.Adam(learner.critic.parameters(), lr=cfg.lr_critic, foreach=False)

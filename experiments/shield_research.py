@@ -38,6 +38,7 @@ import torch
 from torch import Tensor
 
 import fwflock.cli
+import fwflock.cli.common
 from fwflock.config import REACTS, ConfigError, ShieldConfig
 from fwflock.mdp.observation import Observation, others_index
 from fwflock.safety.shield import Shield, _others, _own
@@ -229,11 +230,11 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as e:
         print(f"shield_research: error: {e}", file=sys.stderr)
         return 2
-    fwflock.cli.SHIELD_CONFIG = config
+    fwflock.cli.common.SHIELD_CONFIG = config
     try:
         return fwflock.cli.main(command)
     finally:
-        fwflock.cli.SHIELD_CONFIG = None
+        fwflock.cli.common.SHIELD_CONFIG = None
 
 
 if __name__ == "__main__":

@@ -65,7 +65,7 @@ def _out_cases(tmp_path):
         ["fly", "--steps", "2"],
         ["train", "--preset", "smoke", "--no-progress"],
         ["squad", "--controller", "rule", "--steps", "2", "--no-gif"],
-        ["reproduce", "--preset", "micro"],
+        ["reproduce", "--preset", "smoke"],
         ["highfi", "--checkpoint", "rule", "--duration", "2"],
         ["highfi-check"],
         ["highfi-fit"],

@@ -176,7 +176,9 @@ def test_compiled_act_and_store_matches_the_eager_step(near_penalty, dynamics):
 
     groups = []
     for compile in (False, True):
-        train = dataclasses.replace(PRESETS["smoke"], compile=compile, near_penalty=near_penalty, near_distance=30.0)
+        train = dataclasses.replace(
+            PRESETS["smoke"].train, compile=compile, near_penalty=near_penalty, near_distance=30.0
+        )
         sc = ScenarioConfig(leader="mixture", max_followers=6, dynamics_randomization=dynamics)
         st = Settings(["semp"], [0, 1], "smoke", train, SimConfig(), sc, RewardConfig(), NetConfig())
         groups.append(Group("semp", [0, 1], st))

@@ -40,7 +40,7 @@ def _constant(a_r: float, a_v: float):
 
 @pytest.mark.slow  # about 3 minutes of training on two cores
 def test_short_run_learns_a_state_dependent_policy(tmp_path):
-    cfg = dataclasses.replace(PRESETS["scaled"], **SHORT)
+    cfg = dataclasses.replace(PRESETS["scaled"].train, **SHORT)
     scenario = ScenarioConfig(min_followers=3, max_followers=4)
     st = Settings(["semp"], [0], "scaled", cfg, SimConfig(), scenario, RewardConfig(), NetConfig())
     trainer = Trainer.create(st, tmp_path / "run", progress=False)

@@ -74,7 +74,7 @@ CASES = [
     (["compare", "--leader", "bogus"], "'suite'"),
     # external services fail fast
     (["robustness", "--ray", "256.1.1.1:99999"], "--ray"),
-    (["reproduce", "--preset", "micro", "--seeds", "1", "1", "--out", "rep"], "--seeds must be distinct"),
+    (["reproduce", "--preset", "smoke", "--seeds", "1", "1", "--out", "rep"], "--seeds must be distinct"),
     # outputs never clobber
     (
         [

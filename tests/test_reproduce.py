@@ -1,4 +1,4 @@
-"""`fwflock reproduce` on the micro preset: every report file, from a process pool and from Ray."""
+"""`fwflock reproduce` on the smoke preset: every report file, from a process pool and from Ray."""
 
 import csv
 import json
@@ -54,23 +54,23 @@ def _check_report(out, methods, seeds, episodes=2):
     assert all(r["curve"] for r in runs if r["run"])
 
 
-def test_reproduce_micro_on_a_process_pool(tmp_path, capsys):
+def test_reproduce_smoke_on_a_process_pool(tmp_path, capsys):
     out = tmp_path / "rep"
-    args = ["reproduce", "--preset", "micro", "--out", str(out), "--embedding", "semp", "sa", "--seeds", "0", "1"]
-    assert main(args) == 0
+    args = ["reproduce", "--preset", "smoke", "--out", str(out), "--embedding", "semp", "sa", "--seeds", "0", "1"]
+    assert main([*args, "--episodes", "2"]) == 0
     _check_report(out, ["semp", "sa"], [0, 1])
     assert "table2_md:" in capsys.readouterr().out
     # Running it again resumes: the finished runs are not trained again.
     stamp = (out / "train" / "semp-seed0" / "checkpoint.safetensors").stat().st_mtime_ns
-    reproduce(out, "micro", ("semp", "sa"), (0, 1), workers=1, log=lambda *_: None)
+    reproduce(out, "smoke", ("semp", "sa"), (0, 1), workers=1, log=lambda *_: None, episodes=2)
     assert (out / "train" / "semp-seed0" / "checkpoint.safetensors").stat().st_mtime_ns == stamp
 
 
-def test_reproduce_micro_on_a_local_ray_instance(tmp_path):
+def test_reproduce_smoke_on_a_local_ray_instance(tmp_path):
     ray = pytest.importorskip("ray")
     out = tmp_path / "rep"
     try:
-        reproduce(out, "micro", ("semp",), (0,), ray_address="local", log=lambda *_: None, episodes=3)
+        reproduce(out, "smoke", ("semp",), (0,), ray_address="local", log=lambda *_: None, episodes=3)
     finally:
         ray.shutdown()
     _check_report(out, ["semp"], [0], episodes=3)  # the episodes override reaches the remote job
@@ -78,15 +78,15 @@ def test_reproduce_micro_on_a_local_ray_instance(tmp_path):
 
 def test_reproduce_rejects_unknown_preset_and_embedding(tmp_path):
     assert main(["reproduce", "--preset", "huge", "--out", str(tmp_path)]) == 2
-    assert main(["reproduce", "--preset", "micro", "--embedding", "gru", "--out", str(tmp_path)]) == 2
-    assert main(["reproduce", "--preset", "micro", "--episodes", "0", "--out", str(tmp_path)]) == 2
+    assert main(["reproduce", "--preset", "smoke", "--embedding", "gru", "--out", str(tmp_path)]) == 2
+    assert main(["reproduce", "--preset", "smoke", "--episodes", "0", "--out", str(tmp_path)]) == 2
 
 
 def test_sigterm_stops_the_whole_reproduction(tmp_path):
     """SIGTERM to `fwflock reproduce`: running runs checkpoint, queued runs never start; one line, exit 130."""
     out = tmp_path / "rep"
     seeds = ["0", "1", "2", "3"]
-    cmd = [sys.executable, "-m", "fwflock.cli", "reproduce", "--preset", "micro", "--episodes", "1000000"]
+    cmd = [sys.executable, "-m", "fwflock.cli", "reproduce", "--preset", "smoke", "--episodes", "1000000"]
     cmd += ["--embedding", "semp", "--seeds", *seeds, "--workers", "2", "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     running = [out / "train" / f"semp-seed{s}" for s in seeds[:2]]
@@ -108,11 +108,11 @@ def test_sigterm_stops_the_whole_reproduction(tmp_path):
 def test_reproduce_resumes_half_finished_runs_and_restarts_runs_killed_before_a_checkpoint(tmp_path):
     out = tmp_path / "rep"
     quiet = {"log": lambda *_: None, "workers": 1}
-    reproduce(out, "micro", ("semp",), (0,), episodes=2, **quiet)  # a run stopped half-way, as far as 4 goes
+    reproduce(out, "smoke", ("semp",), (0,), episodes=2, **quiet)  # a run stopped half-way, as far as 4 goes
     killed = out / "train" / "cnnmp-seed0"
     killed.mkdir(parents=True)
     (killed / "config.json").write_text("{}")  # created, then killed before its first checkpoint
-    reproduce(out, "micro", ("semp", "cnnmp"), (0,), episodes=4, **quiet)
+    reproduce(out, "smoke", ("semp", "cnnmp"), (0,), episodes=4, **quiet)
     for run in ("semp-seed0/semp__seed0", "cnnmp-seed0/cnnmp__seed0"):
         with open(out / "train" / run / "metrics.csv", newline="") as fh:
             assert [int(r["episode"]) for r in csv.DictReader(fh)] == [1, 2, 3, 4]  # one run, no restart

@@ -150,7 +150,7 @@ def test_bad_train_configs_rejected():
 
 
 def _settings(**train_kw):
-    cfg = dataclasses.replace(PRESETS["smoke"], **train_kw)
+    cfg = dataclasses.replace(PRESETS["smoke"].train, **train_kw)
     return Settings(["semp"], [0], "smoke", cfg, SimConfig(), ScenarioConfig(), RewardConfig(), NetConfig())
 
 
@@ -293,13 +293,20 @@ def test_compiled_step_stops_on_a_non_finite_action():
         g.step(0.1, False, 32, lambda: "here")
 
 
-def test_fast_presets_change_only_the_update_schedule():
-    """`fast` and `scaled_fast` are `paper` and `scaled` with fewer, larger updates: the same samples per step."""
-    for fast, base in (("fast", "paper"), ("scaled_fast", "scaled")):
-        f, b = PRESETS[fast], PRESETS[base]
-        changed = {k.name for k in dataclasses.fields(f) if getattr(f, k.name) != getattr(b, k.name)}
+def test_one_registry_of_presets_and_retired_ones_only_for_old_runs():
+    """`train` and `reproduce` read one registry; retired presets still describe runs saved with them."""
+    from fwflock.train.settings import RETIRED_PRESETS, preset, preset_train
+
+    assert set(PRESETS) == {"paper", "scaled", "robust", "robust_wind", "quick", "smoke"}
+    for name, old in RETIRED_PRESETS.items():  # fewer, larger updates: the same samples per step
+        base = PRESETS["scaled" if old.reward_scale != 1.0 else "paper"].train
+        changed = {k.name for k in dataclasses.fields(old) if getattr(old, k.name) != getattr(base, k.name)}
         assert changed == {"batch_size", "update_every", "learning_starts"}
-        assert f.batch_size / f.update_every == b.batch_size / b.update_every
+        assert old.batch_size / old.update_every == base.batch_size / base.update_every
+        assert preset_train(name) == old
+        with pytest.raises(ConfigError, match=r"--preset must be one of paper, scaled, robust"):
+            preset(name)
+    assert preset_train("robust") == PRESETS["robust"].train and preset_train("nonsense") is None
 
 
 def test_near_penalty_is_added_inside_the_learner_only():
@@ -311,13 +318,15 @@ def test_near_penalty_is_added_inside_the_learner_only():
     r = Reward(total, total, torch.zeros_like(total), torch.zeros_like(total), gap, gap < 2)
     torch.testing.assert_close(learner_reward(r, 100.0, 5.0), torch.tensor([[-10.0 - 80.0, -20.0, 0.0]]))
     assert learner_reward(r, 0.0, 5.0) is total  # off: eq. (8) unchanged
-    assert PRESETS["paper"].near_penalty == 0.0 and PRESETS["robust"].near_penalty == 0.0
+    assert PRESETS["paper"].train.near_penalty == 0.0 and PRESETS["robust"].train.near_penalty == 0.0
     with pytest.raises(ConfigError, match="near_penalty"):
         TrainConfig(near_penalty=-1.0)
 
 
 def test_older_run_configs_load_with_the_settings_they_were_trained_with():
-    st = Settings(["semp"], [0], "smoke", PRESETS["smoke"], SimConfig(), ScenarioConfig(), RewardConfig(), NetConfig())
+    st = Settings(
+        ["semp"], [0], "smoke", PRESETS["smoke"].train, SimConfig(), ScenarioConfig(), RewardConfig(), NetConfig()
+    )
     d = st.to_json()
     del d["train"]["sigma_units"], d["sim"]["leader_setpoint_obs"]  # as written before those fields existed
     for k in ("leader_mixture", "path_min_bank", "path_max_bank", "snapshot_every"):
@@ -353,10 +362,9 @@ def test_compiled_run_follows_the_eager_run_of_the_same_seed(tmp_path):
     the robust preset's leaders and squads, reward_scale 0.01. Catches any change that makes the fused
     step act, fly, store or learn differently (a wrong stored reward, a dropped reward scale, a missed
     actor skip): the weights would part by far more than float rounding, which stays below 1e-4 here."""
-    from fwflock.train.settings import PRESET_ENV
 
-    scenario = dataclasses.replace(ScenarioConfig(), **PRESET_ENV["robust"])
-    cfg = dataclasses.replace(PRESETS["smoke"], episodes=20, reward_scale=0.01, checkpoint_every=100)
+    scenario = dataclasses.replace(ScenarioConfig(), **PRESETS["robust"].env_overrides())
+    cfg = dataclasses.replace(PRESETS["smoke"].train, episodes=20, reward_scale=0.01, checkpoint_every=100)
     trained = {}
     for compile in (False, True):
         st = Settings(
@@ -399,7 +407,9 @@ def test_training_through_imperfect_links_learns_from_what_was_received_and_resu
     from fwflock.train.group import Group
 
     links = LinkConfig(delay=1, loss=0.2, dead_reckoning=False)
-    st = Settings(["semp"], [0], "smoke", PRESETS["smoke"], SimConfig(), ScenarioConfig(), RewardConfig(), NetConfig())
+    st = Settings(
+        ["semp"], [0], "smoke", PRESETS["smoke"].train, SimConfig(), ScenarioConfig(), RewardConfig(), NetConfig()
+    )
     st = dataclasses.replace(st, links=links)
     g = Group("semp", [0], st)
     stored = []
@@ -438,7 +448,9 @@ def test_init_starts_a_run_from_another_runs_weights(tmp_path, capsys):
 
     src = tmp_path / "src"
     assert main(["train", "--preset", "smoke", "--out", str(src), "--no-progress"]) == 0
-    st = Settings(["semp"], [0], "smoke", PRESETS["smoke"], SimConfig(), ScenarioConfig(), RewardConfig(), NetConfig())
+    st = Settings(
+        ["semp"], [0], "smoke", PRESETS["smoke"].train, SimConfig(), ScenarioConfig(), RewardConfig(), NetConfig()
+    )
     g = Group("semp", [0], dataclasses.replace(st, init=str(src)))
     fresh = Group("semp", [0], st).member_weights(0)
     for i, name in enumerate(("actor", "critic")):

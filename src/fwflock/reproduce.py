@@ -23,11 +23,13 @@ import statistics
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fwflock.config import ConfigError, NetConfig, RewardConfig, SimConfig, TrainConfig, split_overrides
+
+if TYPE_CHECKING:
+    from fwflock.train.settings import Preset
 
 EMBEDDING_ORDER = ("lstm", "sa", "cnnmp", "semp")  # the paper's row order
 
@@ -47,39 +49,6 @@ PAPER_TABLE2: dict[str, dict[int, tuple[float, float, float, float]]] = {
     "semp": {4: (-36.95, 58.32, 0.140, 0.011), 6: (-45.65, 79.99, 0.192, 0.016),
              8: (-51.91, 60.34, 0.285, 0.021), 10: (-60.54, 49.67, 0.317, 0.021)},
 }  # fmt: skip
-
-
-@dataclass(frozen=True)
-class ReproPreset:
-    """What ``fwflock reproduce --preset NAME`` trains and how it evaluates."""
-
-    train: str
-    """Training preset (``fwflock.train.PRESETS``)."""
-    seeds: tuple[int, ...]
-    episodes: int | None = None
-    """Override of the training preset's episodes M (None keeps it)."""
-    eval_episodes: int = 200
-    eval_steps: int = 180
-    followers: tuple[int, ...] = (4, 6, 8, 10)
-    squad_steps: int = 200
-    compile: bool = False
-    """Train on the fused, compiled engine (``fwflock train --compile``): worth its one-off compile
-    time of about a minute per job only for long runs."""
-
-
-REPRO_PRESETS: dict[str, ReproPreset] = {
-    # The paper's protocol: Algorithm 1 as published, 3 seeds, 200 test episodes of 180 steps.
-    "paper": ReproPreset(train="paper", seeds=(0, 1, 2), compile=True),
-    # The same with the `scaled` training preset (rewards x 0.01 inside the learner), which learns.
-    "scaled": ReproPreset(train="scaled", seeds=(0, 1, 2), compile=True),
-    # The shipped setting: `scaled` behind a mix of leaders, squads of 3 to 20 (the `robust` preset).
-    "robust": ReproPreset(train="robust", seeds=(0, 1, 2), compile=True),
-    # Under 20 min on a 2-core machine: the `quick` training preset (150 episodes, reward scale 0.01),
-    # 2 seeds, 50 test episodes per n. It shows early learning, not the paper's converged policies.
-    "quick": ReproPreset(train="quick", seeds=(0, 1), eval_episodes=50),
-    # Seconds, for tests: a few tiny episodes, a handful of short test flights.
-    "micro": ReproPreset(train="smoke", seeds=(0,), episodes=2, eval_episodes=3, eval_steps=10, squad_steps=30),
-}
 
 
 def _job(spec: dict[str, Any]) -> dict[str, Any]:
@@ -230,32 +199,31 @@ def reproduce(
     ``episodes`` overrides the preset's training episodes M (None keeps them).
     """
     from fwflock.nets import EMBEDDINGS
-    from fwflock.train.settings import PRESET_ENV, PRESETS, Settings
+    from fwflock.train.settings import Settings
+    from fwflock.train.settings import preset as find_preset
 
-    if preset not in REPRO_PRESETS:
-        raise ConfigError(f"--preset must be one of {sorted(REPRO_PRESETS)} (got {preset!r})")
+    rp = find_preset(preset)
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1 (got {workers})")
     if episodes is not None and episodes < 1:
         raise ConfigError(f"--episodes must be >= 1 (got {episodes})")
     for e in embeddings:
         EMBEDDINGS.lookup(e, "--embedding")
-    rp = REPRO_PRESETS[preset]
     seeds = tuple(seeds) if seeds is not None else rp.seeds
     if not seeds or len(set(seeds)) != len(seeds):
         raise ConfigError(f"--seeds must be distinct integers (got {list(seeds)})")
     if len(set(embeddings)) != len(embeddings):
         raise ConfigError(f"--embedding must name each embedding once (got {list(embeddings)})")
-    train = PRESETS[rp.train]
-    if (episodes or rp.episodes) is not None:
-        train = dataclasses.replace(train, episodes=episodes or rp.episodes)
+    train = rp.train
+    if episodes is not None:
+        train = dataclasses.replace(train, episodes=episodes)
     train = dataclasses.replace(train, threads=1, compile=rp.compile)
     out = Path(out)
     specs = []
     for e in embeddings:
         for s in seeds:
-            sim, scenario, reward = split_overrides(PRESET_ENV.get(rp.train, {}))
-            st = Settings([e], [s], rp.train, train, sim, scenario, reward, NetConfig())
+            sim, scenario, reward = split_overrides(rp.env_overrides())
+            st = Settings([e], [s], preset, train, sim, scenario, reward, NetConfig())
             specs.append(
                 {
                     "settings": st.to_json(),
@@ -299,7 +267,7 @@ def _episode_metrics(policy, followers, episodes: int, steps: int, seed: int, si
     return out
 
 
-def _rule_result(rp: ReproPreset, eval_seed: int) -> dict[str, Any]:
+def _rule_result(rp: Preset, eval_seed: int) -> dict[str, Any]:
     from fwflock.eval.rule import rule_controller
 
     evals = _episode_metrics(rule_controller(), rp.followers, rp.eval_episodes, rp.eval_steps, eval_seed)
@@ -339,7 +307,7 @@ def table2_rows(results: list[dict[str, Any]], followers: tuple[int, ...]) -> li
 
 
 def write_table2(
-    results: list[dict[str, Any]], rp: ReproPreset, report: Path, preset: str, train: TrainConfig
+    results: list[dict[str, Any]], rp: Preset, report: Path, preset: str, train: TrainConfig
 ) -> dict[str, Path]:
     rows = table2_rows(results, rp.followers)
     csv_path = report / "table2.csv"
@@ -355,7 +323,7 @@ def write_table2(
     lines = [
         f"# Table II, reproduced (`fwflock reproduce --preset {preset}`)",
         "",
-        f"Training: preset `{rp.train}`, {train.episodes} episodes per run; evaluation: {rp.eval_episodes} held-out"
+        f"Training: preset `{preset}`, {train.episodes} episodes per run; evaluation: {rp.eval_episodes} held-out"
         f" flocks per n and seed, {rp.eval_steps} steps, deterministic actions. Cells: mean / variance over"
         " test episodes (pooled over seeds, as the paper reports them) and, in brackets, the s.d. of the"
         " per-seed means. Paper: Table II of the paper (30000 episodes).",
@@ -438,7 +406,7 @@ def plot_boxplots(results: list[dict[str, Any]], followers: tuple[int, ...], pat
     return path
 
 
-def _squad_figure(results: list[dict[str, Any]], rp: ReproPreset, report: Path) -> Path:
+def _squad_figure(results: list[dict[str, Any]], rp: Preset, report: Path) -> Path:
     """Fig. 5 with the first seed's SEMP policy (or the first trained method if SEMP was not run)."""
     from fwflock.eval.evaluate import as_controller
     from fwflock.eval.plots import plot_flight
@@ -467,4 +435,4 @@ def _squad_figure(results: list[dict[str, Any]], rp: ReproPreset, report: Path) 
     )
 
 
-__all__ = ["PAPER_TABLE2", "REPRO_PRESETS", "ReproPreset", "reproduce", "table2_rows"]
+__all__ = ["PAPER_TABLE2", "reproduce", "table2_rows"]

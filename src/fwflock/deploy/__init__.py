@@ -1,5 +1,5 @@
 """Deployment: the actor exported to ONNX, and run on ONNX Runtime behind the PyTorch interface."""
 
-from fwflock.deploy.onnx import OnnxActor, export_onnx
+from fwflock.deploy.onnx import OnnxActor, export_onnx, parity
 
-__all__ = ["OnnxActor", "export_onnx"]
+__all__ = ["OnnxActor", "export_onnx", "parity"]

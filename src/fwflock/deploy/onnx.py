@@ -81,3 +81,15 @@ class OnnxActor:
         }
         out = self.session.run(None, feed)[0]
         return torch.from_numpy(out).reshape(*lead, 2)
+
+
+def parity(actor: nn.Module, path: str | Path, others: int = 9, samples: int = 256, seed: int = 0) -> float:
+    """The largest ``|onnx - torch|`` of the actor exported at ``path`` over ``samples`` random padded
+    observations with ``others`` rows, at the scale of real ones (metres, radians, m/s)."""
+    gen = torch.Generator().manual_seed(seed)
+    s_e = torch.randn(samples, 9, generator=gen) * 50
+    s_o = torch.randn(samples, others, 5, generator=gen) * 50
+    mask = torch.rand(samples, others, generator=gen) > 0.4
+    with torch.no_grad():
+        ref = actor(s_e, s_o, mask)
+    return float((OnnxActor(path)(s_e, s_o, mask) - ref).abs().max())

@@ -22,7 +22,7 @@ from safetensors.torch import save_file
 from fwflock.config import ConfigError, NetConfig, RewardConfig, SimConfig, sim_config_from_json
 from fwflock.nets import Actor
 from fwflock.train.checkpoint import CheckpointError
-from fwflock.train.settings import PRESETS, Settings, net_config_from_json, train_config_from_json
+from fwflock.train.settings import Settings, net_config_from_json, preset_train, train_config_from_json
 
 POLICY_FORMAT = "fwflock-policy-1"
 
@@ -260,7 +260,7 @@ _NOT_SETTINGS = (
 
 def _changed(info: dict) -> str:
     """The training settings in ``info`` that differ from its preset's, as ``key=value`` (or "none")."""
-    saved, preset = info.get("train"), PRESETS.get(info.get("preset", ""))
+    saved, preset = info.get("train"), preset_train(info.get("preset", ""))
     if not saved or preset is None:
         return "unknown"
     train, ref = dataclasses.asdict(train_config_from_json(saved)), dataclasses.asdict(preset)

@@ -110,4 +110,31 @@ def turn_rates(
     return rows
 
 
-__all__ = ["step_responses", "trim_table", "turn_rates"]
+__all__ = ["format_checks", "step_responses", "trim_table", "turn_rates"]
+
+
+def format_checks(trims: list[dict], steps: dict[str, dict], turns: list[dict]) -> str:
+    """The three checks (:func:`trim_table`, :func:`step_responses`, :func:`turn_rates`) as Markdown tables."""
+    out = ["| airspeed [m/s] | trimmed | alpha [deg] | elevator [-1..1] | throttle [0..1] |", "|---|---|---|---|---|"]
+    out += [
+        f"| {r['speed']:g} | {r['trimmed']} | {r['alpha_deg']:.2f} | {r['elevator_norm']:.3f} | {r['throttle']:.3f} |"
+        for r in trims
+    ]
+    out += ["", "| step | from | to | rise time 10-90% [s] | overshoot [%] | settling time 5% [s] | final error |"]
+    out.append("|---|---|---|---|---|---|---|")
+    out += [
+        f"| {name} | {r['from']:g} | {r['to']:g} | {r['rise_time_s']:.2f} | {r['overshoot_pct']:.1f} "
+        f"| {r['settling_time_s']:.2f} | {r['final_error']:.3g} |"
+        for name, r in steps.items()
+    ]
+    out += [
+        "",
+        "| airspeed [m/s] | bank [deg] | JSBSim turn rate [deg/s] | eq. (1) -(g/v) tan(phi) [deg/s] | gap [%] |",
+    ]
+    out.append("|---|---|---|---|---|")
+    out += [
+        f"| {r['speed']:.2f} | {r['bank_deg']:.2f} | {r['jsbsim_rate_deg_s']:.3f} | {r['eq1_rate_deg_s']:.3f} "
+        f"| {r['gap_pct']:+.2f} |"
+        for r in turns
+    ]
+    return "\n".join(out)

@@ -30,7 +30,8 @@ TURBULENCE_WIND20 = {"none": 0.0, "light": 15.0, "moderate": 30.0, "severe": 45.
 """Wind speed at 20 ft [kt] for the low-altitude Dryden model, per MIL-F-8785C's light/moderate/severe."""
 
 
-def _jsbsim():
+def require_jsbsim():
+    """The ``jsbsim`` module, quiet, or a one-line ConfigError that says how to install it."""
     try:
         import jsbsim
     except ImportError as e:
@@ -89,7 +90,7 @@ class X8:
         turbulence: str = "none",
         seed: int = 0,
     ) -> None:
-        jsbsim = _jsbsim()
+        jsbsim = require_jsbsim()
         self.frame = frame
         fdm = jsbsim.FGFDMExec(str(ROOT), None)
         fdm.set_debug_level(0)

@@ -9,6 +9,8 @@ from typing import Any
 import torch
 
 from fwflock.config import (
+    ENV_CONFIGS,
+    ConfigError,
     LinkConfig,
     NetConfig,
     RewardConfig,
@@ -21,66 +23,128 @@ from fwflock.config import (
 
 FORMAT_VERSION = 1
 
-PRESETS: dict[str, TrainConfig] = {
-    # The paper's protocol, unchanged (Sec. IV-A): 30000 episodes x 60 steps, one update per step.
-    "paper": TrainConfig(),
-    # Fewer, larger updates: a minibatch of 256 every 4 steps (same samples seen per step as the
-    # paper, a quarter of the updates). Not the paper's algorithm schedule; report it separately.
-    "fast": TrainConfig(batch_size=256, update_every=4, learning_starts=256),
+
+@dataclass(frozen=True)
+class Preset:
+    """A named protocol: what ``fwflock train --preset NAME`` trains, and what ``fwflock reproduce
+    --preset NAME`` trains (per embedding and seed) and how it evaluates. ``--set`` wins over it."""
+
+    train: TrainConfig
+    """The learner's settings."""
+    env: tuple[tuple[str, Any], ...] = ()
+    """Environment settings (SimConfig/ScenarioConfig/RewardConfig fields) it changes."""
+    seeds: tuple[int, ...] = (0, 1, 2)
+    """``reproduce``'s training seeds."""
+    eval_episodes: int = 200
+    """``reproduce``'s held-out flocks per squad size (the paper's 200)."""
+    eval_steps: int = 180
+    """``reproduce``'s steps per test episode (the paper's 180)."""
+    followers: tuple[int, ...] = (4, 6, 8, 10)
+    """``reproduce``'s squad sizes n (Table II's)."""
+    squad_steps: int = 200
+    """``reproduce``'s dynamic-squad flight (Fig. 5), steps."""
+    compile: bool = False
+    """``reproduce`` trains on the fused, compiled engine (``fwflock train --compile``): worth its
+    one-off compile time of about a minute per job only for long runs."""
+
+    def env_overrides(self) -> dict[str, Any]:
+        return dict(self.env)
+
+
+_MIXED_LEADERS = (("leader", "mixture"), ("leader_mixture", (("random", 0.5), ("path", 0.5))), ("max_followers", 20))
+
+PRESETS: dict[str, Preset] = {
+    # The paper's protocol, unchanged (Sec. IV-A): Algorithm 1 as published, 30000 episodes x 60
+    # steps, one update per step; 3 seeds, 200 test episodes of 180 steps.
+    "paper": Preset(TrainConfig(), compile=True),
     # The paper's protocol with rewards x 0.01 inside the learner (ours): with the raw rewards the
-    # critic collapses to a constant (README, "Reward scale"). The setting that reproduces Table II here.
-    "scaled": TrainConfig(reward_scale=0.01),
-    # `scaled` with `fast`'s schedule: a minibatch of 256 every 4 steps. The faster variant of the
-    # setting that learns; its Table II is in the README next to `scaled`'s.
-    "scaled_fast": TrainConfig(reward_scale=0.01, batch_size=256, update_every=4, learning_starts=256),
-    # `scaled` trained behind a mix of leaders and bigger squads (PRESET_ENV): what the ablations in
-    # docs/research.md found helps behind any leader and in squads up to 20. Ours.
-    "robust": TrainConfig(reward_scale=0.01),
-    # `robust` in wind: a steady wind of 0-10 m/s per episode and moderate gusts (PRESET_ENV). The
-    # followers observe what the paper's do (domain randomization). Ours.
-    "robust_wind": TrainConfig(reward_scale=0.01),
+    # critic collapses to a constant (docs/research/). The setting that learns Table II here.
+    "scaled": Preset(TrainConfig(reward_scale=0.01), compile=True),
+    # The shipped setting: `scaled` behind a mix of leaders (per episode the paper's random leader or
+    # a random pre-planned path, each with probability 1/2) and squads of 3 to 20 followers. Ours.
+    "robust": Preset(TrainConfig(reward_scale=0.01), _MIXED_LEADERS, compile=True),
+    # `robust` in wind: a steady wind of 0-10 m/s per episode and moderate gusts. The followers
+    # observe what the paper's do (domain randomization). Ours.
+    "robust_wind": Preset(
+        TrainConfig(reward_scale=0.01), (*_MIXED_LEADERS, ("wind_max", 10.0), ("gust_sigma", 1.5)), compile=True
+    ),
     # Minutes: a short run that learns visibly on a laptop (`fwflock reproduce --preset quick`, the
     # learning test). Algorithm 1 unchanged; ours are the constant exploration and a reward scale that
-    # lets the critic reach the returns' scale quickly (see README, "Reward scale").
-    "quick": TrainConfig(
-        episodes=150,
-        reward_scale=0.01,
-        sigma_start=0.5,
-        sigma_end=0.5,
-        sigma_episodes=0,
-        sigma_units="half_range",  # as when its results (README, the learning test) were measured
-        lr_critic=1e-3,
-        log_every=10,
-        checkpoint_every=50,
+    # lets the critic reach the returns' scale quickly.
+    "quick": Preset(
+        TrainConfig(
+            episodes=150,
+            reward_scale=0.01,
+            sigma_start=0.5,
+            sigma_end=0.5,
+            sigma_episodes=0,
+            sigma_units="half_range",  # as when its results (the learning test) were measured
+            lr_critic=1e-3,
+            log_every=10,
+            checkpoint_every=50,
+        ),
+        seeds=(0, 1),
+        eval_episodes=50,
     ),
-    # A few seconds, for tests and smoke checks.
-    "smoke": TrainConfig(
-        episodes=6,
-        steps=10,
-        buffer_size=2000,
-        batch_size=32,
-        learning_starts=32,
-        sigma_episodes=4,
-        window=3,
-        log_every=1,
-        checkpoint_every=2,
+    # Seconds, for tests and smoke checks: a few tiny episodes, a handful of short test flights.
+    "smoke": Preset(
+        TrainConfig(
+            episodes=6,
+            steps=10,
+            buffer_size=2000,
+            batch_size=32,
+            learning_starts=32,
+            sigma_episodes=4,
+            window=3,
+            log_every=1,
+            checkpoint_every=2,
+        ),
+        seeds=(0,),
+        eval_episodes=3,
+        eval_steps=10,
+        squad_steps=30,
     ),
 }
+"""Every preset, by name: one registry for ``train`` and ``reproduce``."""
 
-
-PRESET_ENV: dict[str, dict[str, Any]] = {
-    # Per episode, the paper's random leader or a random pre-planned path (each with probability
-    # 1/2), and squads of 3 to 20 followers instead of 3 to 10.
-    "robust": {"leader": "mixture", "leader_mixture": (("random", 0.5), ("path", 0.5)), "max_followers": 20},
-    "robust_wind": {
-        "leader": "mixture",
-        "leader_mixture": (("random", 0.5), ("path", 0.5)),
-        "max_followers": 20,
-        "wind_max": 10.0,
-        "gust_sigma": 1.5,
-    },
+RETIRED_PRESETS: dict[str, TrainConfig] = {
+    "fast": TrainConfig(batch_size=256, update_every=4, learning_starts=256),
+    "scaled_fast": TrainConfig(reward_scale=0.01, batch_size=256, update_every=4, learning_starts=256),
 }
-"""Environment settings (SimConfig/ScenarioConfig/RewardConfig fields) that a preset changes; ``--set`` wins."""
+"""Presets that runs saved earlier may name (``config.json``'s ``preset``), kept so that their model
+cards still say what they changed; not accepted by ``--preset`` (give ``--set batch_size=256
+update_every=4 learning_starts=256`` instead)."""
+
+
+def preset(name: str, flag: str = "--preset") -> Preset:
+    """The preset ``name``, or a one-line ConfigError that lists them."""
+    if name not in PRESETS:
+        raise ConfigError(f"{flag} must be one of {', '.join(PRESETS)} (got {name!r})")
+    return PRESETS[name]
+
+
+def preset_train(name: str) -> TrainConfig | None:
+    """The learner settings of preset ``name``, retired ones included (None: unknown)."""
+    return PRESETS[name].train if name in PRESETS else RETIRED_PRESETS.get(name)
+
+
+def split_settings(overrides: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """``--set`` overrides split into (TrainConfig's, NetConfig's, the environment's), or a one-line
+    ConfigError naming an unknown key."""
+    train_fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    net_fields = {f.name for f in dataclasses.fields(NetConfig)}
+    env_fields = {f.name for c in ENV_CONFIGS for f in dataclasses.fields(c)}
+    for key in overrides:
+        if key not in train_fields | net_fields | env_fields:
+            raise ConfigError(
+                f"--set {key}: unknown setting; known: TrainConfig {', '.join(sorted(train_fields))}; "
+                f"NetConfig {', '.join(sorted(net_fields))}; and the environment's "
+                f"(SimConfig, ScenarioConfig, RewardConfig: see the settings reference)"
+            )
+    train = {k: v for k, v in overrides.items() if k in train_fields}
+    net = {k: tuple(v) if isinstance(v, list) else v for k, v in overrides.items() if k in net_fields}
+    env = {k: v for k, v in overrides.items() if k not in train_fields and k not in net_fields}
+    return train, net, env
 
 
 class TrainingError(RuntimeError):

@@ -33,9 +33,9 @@ from fwflock.outputs import write_text
 from fwflock.train.checkpoint import CheckpointError, load_checkpoint, previous, save_checkpoint
 from fwflock.train.group import Group
 from fwflock.train.logger import CSV_NAME, RunLogger
-from fwflock.train.settings import FORMAT_VERSION, PRESETS, Settings, TrainingError, run_name, sigma_at
+from fwflock.train.settings import FORMAT_VERSION, PRESETS, Preset, Settings, TrainingError, run_name, sigma_at
 
-__all__ = ["CHECKPOINT", "PRESETS", "Group", "Settings", "Trainer", "TrainingError", "sigma_at"]
+__all__ = ["CHECKPOINT", "PRESETS", "Group", "Preset", "Settings", "Trainer", "TrainingError", "sigma_at"]
 
 CHECKPOINT = "checkpoint.safetensors"
 
