@@ -461,3 +461,24 @@ def test_init_starts_a_run_from_another_runs_weights(tmp_path, capsys):
     assert main(args) == 2
     err = capsys.readouterr().err.strip()
     assert "--init" in err and "sa__seed0" in err and len(err.splitlines()) == 1
+
+
+def test_retired_settings_are_refused_by_set_and_run_only_through_the_legacy_script(tmp_path, capsys):
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    from fwflock.cli import main
+
+    args = ["train", "--preset", "smoke", "--episodes", "1", "--no-progress", "--set", "sigma_units=half_range"]
+    assert main([*args, "--out", str(tmp_path / "refused")]) == 2
+    assert "--set sigma_units: retired" in capsys.readouterr().err
+    assert main(["fly", "--steps", "2", "--set", "leader_setpoint_obs=flown", "--out", str(tmp_path / "f")]) == 2
+    path = Path(__file__).resolve().parents[1] / "experiments" / "legacy.py"
+    spec = importlib.util.spec_from_file_location("legacy", path)
+    legacy = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(legacy)
+    assert legacy.main(["--", *args, "--out", str(tmp_path / "old")]) == 0
+    saved = json.loads((tmp_path / "old" / "config.json").read_text())
+    assert saved["train"]["sigma_units"] == "half_range"
+    assert main([*args, "--out", str(tmp_path / "refused")]) == 2  # the script's permission ends with it

@@ -28,12 +28,27 @@ LEADER_HELP = (
 )
 
 
+RETIRED_SETTINGS = {
+    "sigma_units": "exploration noise is in absolute action units; half_range does not learn (docs/research/)",
+    "leader_setpoint_obs": "the followers see the leader's coming setpoints, as in training since the convention "
+    "changed; policy files trained on the flown ones keep it",
+}
+"""Config fields kept only so that old runs and policy files load and fly as they were trained; ``--set``
+refuses them (``experiments/legacy.py`` lets the studies that measured them run again)."""
+
+ALLOW_RETIRED = False
+"""Whether ``--set`` accepts :data:`RETIRED_SETTINGS` (set only by ``experiments/legacy.py``)."""
+
+
 def parse_set(items: list[str]) -> dict[str, Any]:
+    """``--set KEY=VALUE ...`` as a dict, values read as Python literals (else kept as strings)."""
     out: dict[str, Any] = {}
     for item in items:
         key, sep, raw = item.partition("=")
         if not sep or not key:
             raise ConfigError(f"--set expects KEY=VALUE (got {item!r})")
+        if key in RETIRED_SETTINGS and not ALLOW_RETIRED:
+            raise ConfigError(f"--set {key}: retired, not a setting: {RETIRED_SETTINGS[key]}")
         try:
             out[key] = ast.literal_eval(raw)
         except (ValueError, SyntaxError):
