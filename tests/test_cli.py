@@ -105,3 +105,29 @@ def test_a_usage_mistake_is_one_line_with_exit_2(argv, capsys):
         main(argv)
     err = capsys.readouterr().err.strip()
     assert stop.value.code == 2 and len(err.splitlines()) == 1 and "error:" in err
+
+
+def test_import_registers_a_users_leader_before_the_command(tmp_path, capsys):
+    from fwflock.sim.leaders import LEADERS
+
+    plugin = tmp_path / "my_leader.py"
+    plugin.write_text(
+        "import torch\n"
+        "from fwflock.sim.leaders import Leader, register_leader\n\n\n"
+        "@register_leader('test_level')\n"
+        "class Level(Leader):\n"
+        "    def setpoints(self, flock):\n"
+        "        return torch.stack((torch.zeros_like(flock.t, dtype=flock.dtype),\n"
+        "                            torch.full_like(flock.t, 15.0, dtype=flock.dtype)), -1)\n"
+    )
+    try:
+        args = ["compare", "--checkpoint", "rule", "--leader", "test_level", "--followers", "3", "--episodes", "2"]
+        assert main(["--import", str(plugin), *args, "--steps", "5", "--no-progress"]) == 0
+        assert "test_level" in capsys.readouterr().out
+    finally:
+        LEADERS.pop("test_level", None)
+        sys.modules.pop("my_leader", None)
+    assert main(["--import", str(tmp_path / "missing.py"), "nets"]) == 2
+    assert main(["--import", "no_such_module_here", "nets"]) == 2
+    err = capsys.readouterr().err
+    assert "--import" in err and "missing.py: no such file" in err and "ModuleNotFoundError" in err

@@ -25,6 +25,11 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="fwflock", description=__doc__)
+    p.add_argument(
+        "--import", dest="imports", action="append", default=[], metavar="MODULE",
+        help="import a module (a name on the Python path, or a .py file) before the command, e.g. one that "
+        "registers your own leader or embedding (docs/extend.md); repeatable",
+    )  # fmt: skip
     sub = p.add_subparsers(dest="command", required=True)
     fly.add_fly(sub)
     train.add_train(sub)
@@ -52,6 +57,8 @@ def main(argv: list[str] | None = None) -> int:
 
     args.outputs = outputs = Outputs(args.command, getattr(args, "force", False))
     try:
+        for name in args.imports:
+            _import(name)
         if getattr(args, "out", None) is not None:
             if args.command in OUT_FOLDERS:
                 outputs.folder(args.out, "--out")
@@ -83,3 +90,25 @@ def _inputs(args: argparse.Namespace) -> list[Path]:
                 p = resolve(v)
                 found += [p, *sorted(p.rglob("*.safetensors"))] if p.is_dir() else [p]
     return found
+
+
+def _import(name: str) -> None:
+    """Import ``name``, a module on the Python path or a ``.py`` file (``--import``), for what it registers."""
+    import importlib
+    import importlib.util
+
+    try:
+        if name.endswith(".py"):
+            path = Path(name)
+            if not path.is_file():
+                raise ConfigError(f"--import {name}: no such file")
+            spec = importlib.util.spec_from_file_location(path.stem, path)
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[path.stem] = module
+            spec.loader.exec_module(module)
+        else:
+            importlib.import_module(name)
+    except ConfigError:
+        raise
+    except Exception as e:  # a user's module: whatever it raises is one line
+        raise ConfigError(f"--import {name}: {type(e).__name__}: {e}") from None
