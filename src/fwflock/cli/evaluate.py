@@ -172,7 +172,7 @@ def _seed_table(results: dict[str, list[dict[str, Any]]], seeded: list[str]) -> 
 
 def _cmd_robustness(args: argparse.Namespace) -> int:
     from fwflock.eval.policy import load_policy
-    from fwflock.safety.robustness import robustness
+    from fwflock.eval.robustness import robustness
 
     leaders = leader_names(args.leader)
     check_grid(args, "one cell of this grid", workers=True)
