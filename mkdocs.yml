@@ -26,6 +26,7 @@ plugins:
             heading_level: 3
 hooks:
   - docs/hooks/cli_reference.py
+  - docs/hooks/settings_reference.py
 markdown_extensions:
   - tables
   - admonition
@@ -47,6 +48,7 @@ nav:
   - Research notes: research.md
   - Reference:
       - CLI: cli.md
+      - Settings (--set): settings.md
       - Python API: api.md
       - Layout: layout.md
       - Testing: testing.md
