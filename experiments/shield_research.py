@@ -32,14 +32,13 @@ import argparse
 import math
 import sys
 from dataclasses import dataclass
-from typing import ClassVar
 
 import torch
 from torch import Tensor
 
 import fwflock.cli
 import fwflock.cli.common
-from fwflock.config import REACTS, ConfigError, ShieldConfig
+from fwflock.config import REACTS, ConfigError, ShieldConfig, field
 from fwflock.mdp.observation import Observation, others_index
 from fwflock.safety.shield import Shield, _others, _own
 
@@ -56,24 +55,14 @@ followers of a pair share, so that rounding in their own frames does not split t
 class ResearchShieldConfig(ShieldConfig):
     """:class:`fwflock.config.ShieldConfig` with the research variants (see the module)."""
 
-    manoeuvre: str = "nearest"
+    react: str = field("fallback", choices=RESEARCH_REACTS)
+    """As :attr:`fwflock.config.ShieldConfig.react`, or ``tiered`` or ``agreed`` (see the module)."""
+    manoeuvre: str = field("nearest", choices=MANOEUVRES)
     """``nearest`` the policy's action, or ``right``: a right turn whenever one keeps the margin."""
-    doubt: str = "age"
+    doubt: str = field("age", choices=DOUBTS)
     """Behind a stale state, doubt ``age`` + 1 actions of the other's, or one (``step``)."""
-    agree_age: int = 0
+    agree_age: int = field(0, lo=0, hi=30, unit="steps")
     """With ``react = "agreed"``: the most steps of the partner's flight left to guess for a plan."""
-
-    reacts: ClassVar[tuple[str, ...]] = RESEARCH_REACTS
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        c = type(self).__name__
-        if self.manoeuvre not in MANOEUVRES:
-            raise ConfigError(f"{c}.manoeuvre must be one of {', '.join(MANOEUVRES)} (got {self.manoeuvre!r})")
-        if self.doubt not in DOUBTS:
-            raise ConfigError(f"{c}.doubt must be one of {', '.join(DOUBTS)} (got {self.doubt!r})")
-        if not (isinstance(self.agree_age, int) and 0 <= self.agree_age <= 30):
-            raise ConfigError(f"{c}.agree_age must be an integer in 0..30 steps (got {self.agree_age!r})")
 
 
 class ResearchShield(Shield):

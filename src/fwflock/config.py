@@ -16,7 +16,7 @@ import itertools
 import math
 import re
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any
 
 ROLL_MODELS = ("first_order", "second_order")
 DTYPES = ("float32", "float64")
@@ -533,25 +533,25 @@ class ShieldConfig:
     judged against every action the other may choose in the coming step.
     """
 
-    margin: float = 8.0
+    margin: float = field(8.0, lo=0, lo_open=True, hi=100, unit="m")
     """Predicted closest approach below which the shield takes over [m]."""
-    horizon: float = 4.0
+    horizon: float = field(4.0, lo=0, lo_open=True, hi=30, unit="s")
     """Prediction horizon [s]."""
-    resolution: float = 0.25
+    resolution: float = field(0.25, lo=0, lo_open=True, unit="s", also="<= horizon")
     """Time between predicted samples [s]."""
-    roll_levels: int = 3
+    roll_levels: int = field(3, lo=1, hi=9)
     """Candidate roll actions: this many, evenly over [-a_r, a_r] (3: -a_r, 0, +a_r)."""
-    speed_levels: int = 3
+    speed_levels: int = field(3, lo=1, hi=9)
     """Candidate airspeed actions: this many, evenly over [-a_v, a_v]."""
-    stale_margin: float = 2.0
+    stale_margin: float = field(2.0, lo=0, hi=50, unit="m")
     """Margin added per step of age of another follower's last received state [m]."""
-    stale_levels: int = 1
+    stale_levels: int = field(1, lo=1, hi=9)
     """Hypotheses per axis for another follower whose state is ``age`` steps old: it may have
     changed its roll and airspeed setpoints by up to ``age`` actions since, so the prediction flies
     it with each of this many roll changes evenly over [-age a_r, age a_r] times as many airspeed
     changes over [-age a_v, age a_v], and keeps the closest (1: it holds, as with fresh states)."""
 
-    react: str = "fallback"
+    react: str = field("fallback", choices=REACTS)
     """Whether the prediction also doubts the others' coming action, which no link can carry (each
     follower chooses it at the same moment): ``off``: they hold (or fly their sent intent); with
     ``fallback`` (the default) or ``always`` each other follower also flies each of
@@ -561,26 +561,11 @@ class ShieldConfig:
     would rather trade reward for room). The manoeuvre is then the best against whatever the other
     does. See docs/safety.md."""
 
-    reacts: ClassVar[tuple[str, ...]] = REACTS
-    """The accepted values of :attr:`react` (a research subclass may widen them)."""
-
     def __post_init__(self) -> None:
-        c = type(self).__name__
+        validate(self)
         _check(
-            _finite(self.margin) and 0 < self.margin <= 100, c, "margin", "a finite distance in (0, 100] m", self.margin
-        )
-        _check(_finite(self.horizon) and 0 < self.horizon <= 30, c, "horizon", "in (0, 30] s", self.horizon)
-        _check(
-            _finite(self.resolution) and 0 < self.resolution <= self.horizon,
-            c, "resolution", f"in (0, horizon = {self.horizon}] s", self.resolution,
-        )  # fmt: skip
-        _check(self.react in self.reacts, c, "react", f"one of {', '.join(self.reacts)}", self.react)
-        for name in ("roll_levels", "speed_levels", "stale_levels"):
-            v = getattr(self, name)
-            _check(isinstance(v, int) and 1 <= v <= 9, c, name, "an integer in 1..9", v)
-        _check(
-            _finite(self.stale_margin) and 0 <= self.stale_margin <= 50, c, "stale_margin", "in [0, 50] m per step",
-            self.stale_margin,
+            self.resolution <= self.horizon, type(self).__name__, "resolution", f"<= horizon={self.horizon}",
+            self.resolution,
         )  # fmt: skip
 
 
