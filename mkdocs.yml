@@ -26,6 +26,7 @@ plugins:
             heading_level: 3
 hooks:
   - docs/hooks/cli_reference.py
+  - docs/hooks/changelog.py
   - docs/hooks/settings_reference.py
 markdown_extensions:
   - tables
@@ -44,11 +45,42 @@ nav:
       - Ground control station: gcs.md
       - Shield and radio links: safety.md
       - Speed: speed.md
+      - Extend fwflock: extend.md
   - Results: results.md
-  - Research notes: research.md
+  - Research notebook:
+      - research/index.md
+      - Training:
+          - The critic collapses: research/critic-collapse.md
+          - Exploration units: research/exploration-units.md
+          - Leader-mixture ablations: research/leader-mixture.md
+          - Fine-tuning: research/fine-tuning.md
+      - Shipped policies:
+          - scaled, 3,000 episodes: research/scaled-3000.md
+          - scaled, three seeds: research/scaled-three-seeds.md
+          - SEMP: research/shipped-semp.md
+          - Time to quality: research/time-to-quality.md
+          - CNNMP: research/shipped-cnnmp.md
+          - LSTM and SA: research/shipped-lstm-sa.md
+      - JSBSim:
+          - The X8's autopilot and fit: research/jsbsim-autopilot.md
+          - Every shipped policy: research/jsbsim-transfer.md
+          - Randomized dynamics: research/dynamics-randomization.md
+      - Shield and links:
+          - On perfect links: research/shield-perfect-links.md
+          - The 50-flock grid: research/links-grid.md
+          - Shield settings: research/shield-variants.md
+          - Training through links: research/links-training.md
+          - The leader suite: research/links-suite.md
+          - The station's commands: research/station-commands.md
+          - What is left: research/safety-limits.md
+      - Speed and the station:
+          - Training speed: research/training-speed.md
+          - The station under load: research/gcs-stalls.md
   - Reference:
       - CLI: cli.md
       - Settings (--set): settings.md
       - Python API: api.md
       - Layout: layout.md
       - Testing: testing.md
+      - Glossary: glossary.md
+      - Changelog: changelog.md

@@ -13,7 +13,7 @@ the same held-out flocks, behind the paper's random leader and the leader suite,
 Usage::
 
     python experiments/learning_curves.py --run coming=RUN/semp__seed1 --run coming=RUN/semp__seed2 \\
-        --run flown=RUN2/semp__seed1 --followers 6 --episodes 30 --out docs/results/preview
+        --run flown=RUN2/semp__seed1 --followers 6 --episodes 30 --out experiments/results/preview
 
 With ``--reuse``, the rows of an earlier ``OUT/curves.csv`` flown on the same flocks are kept, so a
 run that trained on is brought up to date by flying its new snapshots only.

@@ -11,7 +11,7 @@ and how old each one's last received state of the other was.
 Usage::
 
     python experiments/shield_variants.py --checkpoint semp --followers 20 --episodes 100 --seed 7 \\
-        --delay 1 --loss 0.1 --out docs/results/safety/shield_variants.md
+        --delay 1 --loss 0.1 --out experiments/results/safety/shield_variants.md
 """
 
 from __future__ import annotations
