@@ -55,7 +55,8 @@ def _job(spec: dict[str, Any]) -> dict[str, Any]:
     """Train (or resume) one run, then evaluate it. Runs in a worker process; returns plain data."""
     import torch
 
-    from fwflock.eval.policy import load_policy, package_run
+    from fwflock.eval.package import package_run
+    from fwflock.eval.policy import load_policy
     from fwflock.train.settings import Settings, run_name
     from fwflock.train.trainer import CHECKPOINT, Trainer
 

@@ -13,7 +13,8 @@ from fwflock.config import ConfigError
 
 
 def _cmd_package(args: argparse.Namespace) -> int:
-    from fwflock.eval.policy import load_policy, package_run, run_folder, write_model_card
+    from fwflock.eval.package import package_run, write_model_card
+    from fwflock.eval.policy import load_policy, run_folder
     from fwflock.outputs import claim_file
     from fwflock.train.checkpoint import CheckpointError
 

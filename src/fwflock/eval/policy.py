@@ -1,17 +1,17 @@
-"""Load a trained actor for evaluation, and write self-contained policy files.
+"""The policy file: write one, load one (or a training run's actor), find a shipped one by name.
 
 A *policy file* is one safetensors file: the actor's weights plus, in the file's metadata, the
 configs it was built with (``net``, ``sim``, ``reward`` as JSON) and free-form ``info`` (how it
 was trained). It needs nothing else to run. :func:`load_policy` also accepts a training run: a run
 folder (``RUN_DIR/semp__seed0``), its ``actor.safetensors``, or a training output folder holding
-exactly one run; the configs then come from the run's ``config.json``.
+exactly one run; the configs then come from the run's ``config.json``. Packaging a run as a policy
+file and writing the model card are in :mod:`fwflock.eval.package`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +22,7 @@ from safetensors.torch import save_file
 from fwflock.config import ConfigError, NetConfig, RewardConfig, SimConfig, sim_config_from_json
 from fwflock.nets import Actor
 from fwflock.train.checkpoint import CheckpointError
-from fwflock.train.settings import Settings, net_config_from_json, preset_train, train_config_from_json
+from fwflock.train.settings import Settings, net_config_from_json
 
 POLICY_FORMAT = "fwflock-policy-1"
 
@@ -154,171 +154,3 @@ def resolve(path_or_name: str | Path) -> Path:
     if not p.exists() and (SHIPPED / f"{path_or_name}.safetensors").exists():
         return SHIPPED / f"{path_or_name}.safetensors"
     return p
-
-
-def follower_actor(checkpoint: str | Path, onnx_path: str | Path | None = None):
-    """``(actor, sim, reward, name)`` for flying followers one at a time (``fwflock highfi``, ``gcs``).
-
-    ``actor(s_e [1, 9], s_o [1, J, 5], mask [1, J]) -> [1, 2]`` is a policy on PyTorch, or on ONNX
-    Runtime when ``onnx_path`` is given (exported there), or, with ``checkpoint="rule"``, the
-    rule-based reference controller. ``sim`` and ``reward`` are the configs it was trained with.
-    """
-    if str(checkpoint) == "rule":
-        from fwflock.eval.rule import rule_controller
-        from fwflock.mdp.observation import Observation
-
-        sim, reward = SimConfig(), RewardConfig()
-        rule = rule_controller(sim, reward)
-
-        def act(s_e, s_o, mask):  # one follower's view -> the controller's batched interface
-            obs = Observation(s_e[None], s_o[None], mask[None], torch.ones(1, s_e.shape[0], dtype=torch.bool))
-            return rule(obs)[0]
-
-        return act, sim, reward, "rule controller"
-    pol = load_policy(checkpoint)
-    if onnx_path is None:
-        return pol.actor, pol.sim, pol.reward, pol.name
-    from fwflock.deploy import OnnxActor, export_onnx
-
-    return OnnxActor(export_onnx(pol.actor, onnx_path)), pol.sim, pol.reward, f"{pol.name} (ONNX)"
-
-
-def decide_each(actor, obs, high: torch.Tensor) -> torch.Tensor:
-    """``[1, N, 2]`` actions of flock 0's followers, each from its own view alone (decentralized).
-
-    ``actor`` is one from :func:`follower_actor`; each active follower's action is clipped into the
-    box ``[-high, high]``; inactive slots get 0. A non-finite action stops with the follower named.
-    """
-    from fwflock.mdp.observation import unpad
-
-    acts = torch.zeros(1, obs.ego_mask.shape[1], 2)
-    for i, (s_e, s_o) in unpad(obs).items():  # one follower at a time, from what it observes
-        with torch.no_grad():
-            a = actor(s_e[None], s_o[None], torch.ones(1, s_o.shape[0], dtype=torch.bool))[0]
-        if not bool(torch.isfinite(a).all()):
-            raise RuntimeError(f"the controller gave follower {i} a non-finite action {a.tolist()}")
-        acts[0, i] = torch.maximum(torch.minimum(a, high), -high)
-    return acts
-
-
-def _machine() -> str:
-    import platform
-
-    try:
-        lines = Path("/proc/cpuinfo").read_text().splitlines()
-        names = [ln.split(":", 1)[1].strip() for ln in lines if ln.startswith("model name")]
-    except OSError:
-        names = []
-    cpu = f"{names[0]} x{len(names)}" if names else platform.processor() or platform.machine()
-    return f"{cpu}, {platform.system()} {platform.release()}"
-
-
-def package_run(run: str | Path, out: str | Path) -> Path:
-    """Write a training run's actor as a self-contained policy file, with how far it was trained."""
-    import csv
-
-    pol = load_policy(run)
-    run_dir = run_folder(pol.source)
-    cfg = json.loads((run_dir / "config.json").read_text())
-    metrics = run_dir / "metrics.csv"
-    if not metrics.is_file():
-        raise CheckpointError(f"{metrics} is missing: package-policy takes the run's training record from it")
-    with open(metrics, newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    done = pol.info.get("episodes")  # the weights' episode; a run still going has logged past it
-    logged = [r for r in rows if done is None or int(r["episode"]) <= done]
-    if not logged:
-        raise CheckpointError(f"{metrics} has no logged episode up to the actor's episode {done}: nothing to package")
-    last = logged[-1]
-    info = {
-        **pol.info,
-        "run": run_dir.name,
-        "episodes_planned": cfg["train"]["episodes"],
-        "train_wall_s": round(float(last["charts/wall_s"]), 1),
-        "final_avg_reward_100ep": float(last["charts/avg_reward"]),
-        "final_collision_rate_100ep": float(last["charts/collision_rate"]),
-        "train": cfg["train"],
-        "scenario": cfg["scenario"],
-        "trained_with": [f"{e}__seed{sd}" for e in cfg["embeddings"] for sd in cfg["seeds"]],
-        "torch": cfg.get("torch"),
-        "machine": _machine(),
-    }
-    return save_policy(out, pol.actor.state_dict(), pol.net, pol.sim, pol.reward, info)
-
-
-# Fields of TrainConfig that say how a run was executed or logged, not what it learned.
-_NOT_SETTINGS = (
-    "episodes",
-    "compile",
-    "threads",
-    "flush_denormal",
-    "log_every",
-    "checkpoint_every",
-    "snapshot_every",
-)
-
-
-def _changed(info: dict) -> str:
-    """The training settings in ``info`` that differ from its preset's, as ``key=value`` (or "none")."""
-    saved, preset = info.get("train"), preset_train(info.get("preset", ""))
-    if not saved or preset is None:
-        return "unknown"
-    train, ref = dataclasses.asdict(train_config_from_json(saved)), dataclasses.asdict(preset)
-    diff = [f"{k}={train[k]}" for k in ref if k not in _NOT_SETTINGS and train[k] != ref[k]]
-    return ", ".join(diff) or "none"
-
-
-def _scenario(info: dict) -> str:
-    """The training leader and squad sizes in ``info`` (files packaged before they were recorded: the
-    paper's random leader and n = 3..10, the only setting there was)."""
-    sc = info.get("scenario") or {"leader": "random", "min_followers": 3, "max_followers": 10}
-    leader = sc["leader"]
-    if leader == "mixture":
-        leader = " + ".join(f"{w:g} {n}" for n, w in sc["leader_mixture"])
-    return f"{leader}, n = {sc['min_followers']}..{sc['max_followers']}"
-
-
-def write_model_card(folder: str | Path = SHIPPED) -> Path:
-    """(Re)write ``MODEL_CARD.md`` in ``folder`` from the training info of every policy file there."""
-    folder = Path(folder)
-    lines = [
-        "# Shipped policies",
-        "",
-        "Each file is one actor (safetensors, no pickle) with the configs it was built with and how it was",
-        "trained in its metadata; load one with `fwflock evaluate --checkpoint NAME` or",
-        "`fwflock.eval.policy.load_policy(NAME)`. This card is generated by `fwflock package-policy` from",
-        "that metadata. A policy trained for fewer episodes than planned is a *partial* run of the",
-        "preset named: its numbers are not the paper's converged result.",
-        "",
-        "| file | embedding | preset | changed from the preset | training leader, squad | s_6^e, s_9^e | seed "
-        "| episodes trained / planned | wall time | G_Avg, last 100 episodes | collision rate, last 100 episodes "
-        "| runs in the same process | machine | torch |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for path in sorted(folder.glob("*.safetensors")):
-        pol = load_policy(path)
-        i = pol.info
-        done, planned = i.get("episodes"), i.get("episodes_planned")
-        share = f" ({100 * done / planned:.1f}%)" if done and planned else ""
-        lines.append(
-            f"| {path.name} | {pol.net.embedding} | {i.get('preset')} | {_changed(i)} | {_scenario(i)} "
-            f"| {pol.sim.leader_setpoint_obs} | {i.get('seed')} "
-            f"| {done} / {planned}{share} "
-            f"| {i.get('train_wall_s', 0) / 3600:.2f} h | {i.get('final_avg_reward_100ep', math.nan):.1f} "
-            f"| {i.get('final_collision_rate_100ep', math.nan):.3f}% | {', '.join(i.get('trained_with', []))} "
-            f"| {i.get('machine')} | {i.get('torch')} |"
-        )
-    lines += [
-        "",
-        "Training settings are the preset named (`paper`: Sec. IV-A and Table I; see docs/training.md) with the",
-        "changes listed; the full settings are in each file's `info.train` metadata. The s_6^e, s_9^e",
-        "column is the leader setpoints the policy was trained to see (`SimConfig.leader_setpoint_obs`):",
-        "`coming` (the paper's: the setpoints about to be flown) or `flown` (those of the step just ended);",
-        "every command flies each policy with its own. Runs",
-        "trained in one process share its wall time (they step in lockstep), and every run here shared",
-        "the 2-core machine with other jobs, so wall times are not speed measurements.",
-        "",
-    ]
-    card = folder / "MODEL_CARD.md"
-    card.write_text("\n".join(lines))
-    return card

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from fwflock.config import ConfigError, GcsConfig, HighFiConfig, LinkConfig, ScenarioConfig, ShieldConfig, SimConfig
-from fwflock.eval.policy import decide_each, follower_actor
+from fwflock.eval.follower import decide_each, follower_actor
 from fwflock.eval.rollout import CSV_HEADER, Flight, csv_step
 from fwflock.eval.squad import flight_summary
 from fwflock.gcs.record import Recorder

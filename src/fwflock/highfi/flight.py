@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from fwflock.config import HighFiConfig, LinkConfig, RewardConfig, ScenarioConfig, ShieldConfig, SimConfig
-from fwflock.eval.policy import decide_each
+from fwflock.eval.follower import decide_each
 from fwflock.eval.rollout import Flight
 from fwflock.highfi.uav import X8, LocalFrame
 from fwflock.mdp.env import FlockEnv

@@ -20,8 +20,8 @@ def run_flight(
     """Fly once; write the figure, ``trajectory.csv`` and ``summary.json`` into ``out``; return the summary."""
     import torch
 
+    from fwflock.eval.follower import follower_actor
     from fwflock.eval.plots import plot_flight
-    from fwflock.eval.policy import follower_actor
     from fwflock.eval.squad import flight_summary
     from fwflock.highfi.flight import fly_highfi
 
