@@ -15,6 +15,9 @@ from fwflock.mdp.env import FlockEnv
 from fwflock.mdp.observation import S_E_DIM, S_O_DIM, Observation
 from fwflock.sim.flock import NEVER
 
+_ObsDict = dict[str, dict[str, np.ndarray]]  # agent -> {"s_e", "s_o", "s_o_mask"}
+_InfoDict = dict[str, dict[str, Any]]  # agent -> info
+
 
 class FlockParallelEnv(ParallelEnv):
     """One flock as a PettingZoo parallel environment.
@@ -81,17 +84,17 @@ class FlockParallelEnv(ParallelEnv):
             raise ConfigError(f"{name} must be >= 0 (got {list(steps)})")
         return torch.tensor(vals, dtype=torch.long)
 
-    def observation_space(self, agent: str) -> spaces.Space:
+    def observation_space(self, agent: str) -> spaces.Space[Any]:
         return self._observation_space
 
-    def action_space(self, agent: str) -> spaces.Space:
+    def action_space(self, agent: str) -> spaces.Space[Any]:
         return self._action_space
 
     # --- conversions ---------------------------------------------------------------------------
     def _slot(self, agent: str) -> int:
         return self.possible_agents.index(agent)
 
-    def _obs_dict(self, obs: Observation) -> dict[str, dict[str, np.ndarray]]:
+    def _obs_dict(self, obs: Observation) -> _ObsDict:
         s_e = obs.s_e[0].numpy().astype(np.float32)
         s_o = obs.s_o[0].numpy().astype(np.float32)
         mask = obs.s_o_mask[0].numpy().astype(np.int8)
@@ -106,7 +109,7 @@ class FlockParallelEnv(ParallelEnv):
         return [a for a, on in zip(self.possible_agents, act) if on]
 
     # --- API -----------------------------------------------------------------------------------
-    def reset(self, seed: int | None = None, options: dict | None = None):
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[_ObsDict, _InfoDict]:
         if seed is not None:
             self.core.seed(seed)
         elif self._seed is not None:
@@ -116,13 +119,15 @@ class FlockParallelEnv(ParallelEnv):
         self.agents = self._live()
         return self._obs_dict(obs), {a: {} for a in self.agents}
 
-    def step(self, actions: dict[str, np.ndarray]):
+    def step(
+        self, actions: dict[str, np.ndarray]
+    ) -> tuple[_ObsDict, dict[str, float], dict[str, bool], dict[str, bool], _InfoDict]:
         n = len(self.possible_agents)
         act = torch.zeros(1, n, 2)
-        for agent, a in actions.items():
+        for agent, action in actions.items():
             if agent not in self.agents:
                 raise ValueError(f"action given for {agent!r}, which is not in the squad now")
-            act[0, self._slot(agent)] = torch.as_tensor(np.asarray(a, dtype=np.float32).reshape(2))
+            act[0, self._slot(agent)] = torch.as_tensor(np.asarray(action, dtype=np.float32).reshape(2))
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"actions missing for {missing}")
@@ -132,7 +137,10 @@ class FlockParallelEnv(ParallelEnv):
         left = res.left[0].tolist()
         out_obs = self._obs_dict(res.obs)
         final = self._obs_dict(res.next_obs)
-        rew, term, trunc, info = {}, {}, {}, {}
+        rew: dict[str, float] = {}
+        term: dict[str, bool] = {}
+        trunc: dict[str, bool] = {}
+        info: _InfoDict = {}
         for i, a in enumerate(self.possible_agents):
             joined = bool(res.joined[0, i])
             if not (acted[i] or joined):
@@ -148,7 +156,8 @@ class FlockParallelEnv(ParallelEnv):
                 rew[a], info[a] = 0.0, {}
             term[a] = False
             trunc[a] = truncated_all or left[i]
-            out_obs.setdefault(a, final.get(a))
+            if a not in out_obs:  # it left: its last observation is s' (it acted, so next_obs has it)
+                out_obs[a] = final[a]
         self.agents = [] if truncated_all else self._live()
         return out_obs, rew, term, trunc, info
 

@@ -57,6 +57,8 @@ class FlockNet(nn.Module):
 class Actor(FlockNet):
     """Act_theta(s): deterministic action ``[..., 2]`` = tanh(head) * (pi/18, 1) (Sec. II-C-2)."""
 
+    action_high: Tensor  # [2] buffer: (a_r, a_v) half-widths of the action box
+
     def __init__(self, cfg: NetConfig | None = None, sim: SimConfig | None = None, reward: RewardConfig | None = None):
         super().__init__(2, cfg, sim, reward)
         sim = sim or SimConfig()

@@ -28,6 +28,12 @@ from fwflock.config import RewardConfig, SimConfig
 class ObsNormalizer(nn.Module):
     """Fixed (not learned) affine normalization of s^e ``[..., 9]`` and s^o ``[..., 5]``."""
 
+    # Buffers, declared for the type checker (nn.Module's __getattr__ says Tensor | Module).
+    se_shift: Tensor  # [9]
+    se_scale: Tensor  # [9]
+    so_shift: Tensor  # [5]
+    so_scale: Tensor  # [5]
+
     def __init__(self, sim: SimConfig | None = None, reward: RewardConfig | None = None) -> None:
         super().__init__()
         sim, reward = sim or SimConfig(), reward or RewardConfig()

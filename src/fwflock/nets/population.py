@@ -34,6 +34,8 @@ class Population(nn.Module):
         modules: the P initial copies; their weights are copied, the modules are not kept.
     """
 
+    _base: nn.Module  # the architecture on the meta device, set past nn.Module's __setattr__
+
     def __init__(self, modules: Sequence[nn.Module]) -> None:
         super().__init__()
         if not modules:

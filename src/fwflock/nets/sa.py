@@ -7,10 +7,12 @@ softmax(alpha)-weighted sum of the ``h_j`` over the followers present.
 
 from __future__ import annotations
 
+from typing import cast
+
 from torch import Tensor
 
 from fwflock.config import NetConfig
-from fwflock.nets.base import Embedding, dense, masked_mean, masked_softmax, mlp, register_embedding
+from fwflock.nets.base import Dense, Embedding, dense, masked_mean, masked_softmax, mlp, register_embedding
 
 
 @register_embedding("sa")
@@ -31,7 +33,7 @@ class SocialAttention(Embedding):
         g = masked_mean(e, mask)  # [B, 100]: mean over the crowd
         # The first attention layer on [e_j, g] is W_e e_j + (W_g g + b): the crowd's half is the
         # same for every j, so it is computed once per sample rather than J times.
-        first, c = self.attention[0], e.shape[-1]
+        first, c = cast(Dense, self.attention[0]), e.shape[-1]  # mlp() starts with a Dense layer
         a = dense(e, first.weight[..., :c], None) + dense(g, first.weight[..., c:], first.bias).unsqueeze(-2)
         scores = self.attention[1:](a).squeeze(-1)  # [B, J]
         w = masked_softmax(scores, mask)  # [B, J]

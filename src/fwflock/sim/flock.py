@@ -315,6 +315,7 @@ class Flock:
         also sets the slowing-down lag unless that is drawn or set too."""
         dyn = self._nominal_dynamics()
         ranges = self.scenario_cfg.dynamics_randomization
+        assert not isinstance(ranges, str), "ScenarioConfig.__post_init__ resolves 'x8' to its ranges"
         u = torch.rand(self.batch_size, len(ranges), generator=self.generator, device=self.device, dtype=self.dtype)
         col = {name: i for i, name in enumerate(DYNAMICS_FIELDS)}
         names = [name for name, _, _ in ranges]

@@ -91,8 +91,8 @@ class FixedWingKinematics:
         self.second_order = cfg.roll_model == "second_order"
 
     @staticmethod
-    def _lag_stages(z: float) -> tuple[float, float, float, float]:
-        """RK4 on the first-order lag e' = -e / tau, in closed form (z = h / tau).
+    def _lag_stages(z: float | Tensor) -> tuple[float | Tensor, float | Tensor, float | Tensor, float | Tensor]:
+        """RK4 on the first-order lag e' = -e / tau, in closed form (z = h / tau, a float or per-UAV).
 
         Returns the factors c2, c3, c4, c_next with e_stage = c * e. They are exactly the stage
         values and the update of classical RK4 for this linear ODE, so the lag rows of eq. (1) are
@@ -124,6 +124,7 @@ class FixedWingKinematics:
         x, y, psi, phi, v, p = state.unbind(-1)
         phi_d, v_d = setpoint.unbind(-1)
         eta_x, eta_y, eta_psi = eta.unbind(-1)
+        turn: float | Tensor  # a float from the config, or [...] per UAV from dyn
         if dyn is None:
             # f_v slows down with its own lag when tau_speed_down is set; the lag's exact solution
             # never crosses v_d, so the side is fixed for the whole step.
@@ -147,16 +148,16 @@ class FixedWingKinematics:
                 er = phi - phi_d  # f_phi: dphi/dt = (phi_d - phi) / tau_phi, eq. (1) row 4
                 phis = (phi, phi_d + cr[0] * er, phi_d + cr[1] * er, phi_d + cr[2] * er)
                 phi_next, p_next = phi_d + cr[3] * er, p
-            acc_x = acc_y = acc_psi = None
             psi_s = psi
             for s, w in enumerate((1.0, 2.0, 2.0, 1.0)):  # the four RK4 stages
                 kx = torch.addcmul(eta_x, vs[s], torch.cos(psi_s))  # eq. (1) row 1: v cos(psi) + eta_x
                 ky = torch.addcmul(eta_y, vs[s], torch.sin(psi_s))  # eq. (1) row 2: v sin(psi) + eta_y
-                if dyn is None:  # row 3: -k (g/v) tan(phi) + eta_psi
-                    kpsi = torch.addcdiv(eta_psi, torch.tan(phis[s]), vs[s], value=turn)
-                else:
+                # row 3: -k (g/v) tan(phi) + eta_psi; turn is a tensor exactly when dyn is given
+                if isinstance(turn, Tensor):
                     kpsi = torch.addcdiv(eta_psi, turn * torch.tan(phis[s]), vs[s])
-                if acc_x is None:
+                else:
+                    kpsi = torch.addcdiv(eta_psi, torch.tan(phis[s]), vs[s], value=turn)
+                if s == 0:  # the first stage starts the weighted sums
                     acc_x, acc_y, acc_psi = kx, ky, kpsi
                 else:
                     acc_x = acc_x.add(kx, alpha=w)

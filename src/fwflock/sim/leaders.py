@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import Tensor
@@ -41,7 +41,7 @@ def make_leader(
     scenario: ScenarioConfig | None = None,
     sim: SimConfig | None = None,
     field: str = "ScenarioConfig.leader",
-    **kwargs,
+    **kwargs: Any,
 ) -> Leader:
     """Build a registered leader by name: from ``kwargs`` if given, else from the configs."""
     cls = LEADERS.lookup(name, field)
@@ -332,7 +332,7 @@ def _deg(schedule: Sequence[tuple[int, float]]) -> list[tuple[int, float]]:
 # The leader suite: fixed pre-planned paths for evaluation (``fwflock evaluate --leader suite``).
 # Roll setpoints in degrees, starts in decision steps (seconds). Ours; "jsbsim" is the JSBSim
 # transfer flight's program (HighFiConfig).
-_SUITE_PATHS: dict[str, dict] = {
+_SUITE_PATHS: dict[str, dict[str, Any]] = {
     "straight_speed": {
         "doc": "straight and level, airspeed setpoint 15, 18, 12, 16, 13, 17 m/s for 30 s each",
         "roll": [(0, 0.0)],
@@ -366,7 +366,7 @@ _SUITE_PATHS: dict[str, dict] = {
 }
 
 
-def _register_suite_path(name: str, spec: dict) -> None:
+def _register_suite_path(name: str, spec: dict[str, Any]) -> None:
     class SuitePath(ScheduleLeader):
         @classmethod
         def from_config(cls, scenario: ScenarioConfig, sim: SimConfig) -> ScheduleLeader:
