@@ -31,6 +31,7 @@ demo: install
 lint: install
 	$(BIN)/ruff check src tests benchmarks experiments
 	$(BIN)/ruff format --check src tests benchmarks experiments
+	$(BIN)/mypy
 
 format: install
 	$(BIN)/ruff format src tests benchmarks experiments
