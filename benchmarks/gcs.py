@@ -33,7 +33,7 @@ import torch
 
 from fwflock.config import GcsConfig
 from fwflock.gcs.live import LiveFlight
-from fwflock.gcs.serve import BackgroundServer, chromium_path
+from fwflock.gcs.uvicorn_host import BackgroundServer, chromium_path
 
 
 def step_budget(controllers: list[str], backends: list[str], followers: int, repeats: int, steps: int) -> None:

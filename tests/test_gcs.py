@@ -556,7 +556,7 @@ def _connect(server, **kw):
 def test_half_open_sockets_and_unfinished_requests_are_closed_within_the_handshake_timeout():
     import socket
 
-    from fwflock.gcs.serve import BackgroundServer
+    from fwflock.gcs.uvicorn_host import BackgroundServer
 
     with BackgroundServer(_flight(handshake_timeout=1.0)) as server:
         socks = [socket.create_connection(("127.0.0.1", server.port)) for _ in range(3)]
@@ -579,7 +579,7 @@ def test_parallel_downloads_of_a_long_flight_do_not_stop_the_engine():
 
     import httpx2 as httpx
 
-    from fwflock.gcs.serve import BackgroundServer
+    from fwflock.gcs.uvicorn_host import BackgroundServer
 
     flight = _flight(time_factor=10.0)
     _fill(flight, 36_000)
@@ -607,7 +607,7 @@ def test_resets_cost_the_other_pages_no_frames():
     """The holder resets 19 times a second (under the rate limit) while a watcher counts its frames."""
     import threading
 
-    from fwflock.gcs.serve import BackgroundServer
+    from fwflock.gcs.uvicorn_host import BackgroundServer
 
     with BackgroundServer(_flight(time_factor=10.0)) as server:
         stop = threading.Event()
@@ -635,7 +635,7 @@ def test_a_killed_station_leaves_a_readable_recording(tmp_path):
     import subprocess
     import sys
 
-    from fwflock.gcs.serve import free_port
+    from fwflock.gcs.uvicorn_host import free_port
 
     rec = tmp_path / "rec"
     cmd = [sys.executable, "-m", "fwflock.cli", "gcs", "--checkpoint", "rule", "--followers", "3",

@@ -11,7 +11,7 @@ import pytest
 
 from fwflock.config import GcsConfig
 from fwflock.gcs.live import LiveFlight
-from fwflock.gcs.serve import BackgroundServer, chromium_path
+from fwflock.gcs.uvicorn_host import BackgroundServer, chromium_path
 
 pytest.importorskip("playwright", reason="needs Playwright: pip install 'fwflock[gcs,dev]'")
 pytestmark = pytest.mark.skipif(

@@ -110,8 +110,8 @@ def _cmd_gcs(args: argparse.Namespace) -> int:
     import uvicorn
 
     from fwflock.gcs.live import LiveFlight
-    from fwflock.gcs.serve import uvicorn_config
     from fwflock.gcs.server import create_app
+    from fwflock.gcs.uvicorn_host import uvicorn_config
 
     torch.set_num_threads(1)
     flight = LiveFlight(

@@ -96,7 +96,7 @@ class CommandParser:
             airspeed: Annotated[float, Field(ge=sim.v_min, le=sim.v_max)] | None = None
 
             @model_validator(mode="after")
-            def _something(self) -> Setpoint:
+            def _roll_or_airspeed(self) -> Setpoint:
                 if self.roll_deg is None and self.airspeed is None:
                     raise ValueError("give roll_deg, airspeed or both")
                 return self

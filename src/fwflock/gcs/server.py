@@ -1,4 +1,5 @@
-"""``fwflock gcs``: the ground control station's ASGI app (Starlette on uvicorn).
+"""``fwflock gcs``: the ground control station's ASGI app (Starlette; uvicorn runs it, see
+:mod:`fwflock.gcs.uvicorn_host`).
 
 ``GET /`` serves the page (static files in the package, no build step), ``/ws`` is the one WebSocket
 (protocol in docs/gcs.md), and ``/trajectory.csv`` and ``/summary.json`` download the flight. Every

@@ -1,4 +1,7 @@
-"""Serving the station: uvicorn's settings for it, and a background server for scripts, tests and benchmarks.
+"""Hosting the station on uvicorn: its settings, and a background server for scripts, tests and benchmarks.
+
+The station itself (the ASGI app, the engine and the framer) is :mod:`fwflock.gcs.server`; this
+module only runs it.
 
 :func:`uvicorn_config` is the one place where the station's server is configured, for ``fwflock gcs``
 and :class:`BackgroundServer` alike: HTTP/1.1 through h11 with a handshake timeout (a connection that
