@@ -8,7 +8,7 @@ from fwflock.config import ConfigError, RewardConfig, ScenarioConfig, SimConfig
 from fwflock.mdp import FlockEnv, FlockParallelEnv, make_parallel_env
 from fwflock.sim import Flock
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = [
     "ConfigError",
