@@ -83,8 +83,9 @@ def _job(spec: dict[str, Any]) -> dict[str, Any]:
     emb, seed = st.embeddings[0], st.seeds[0]
     pol = load_policy(out / run_name(emb, seed))
     evals = _episode_metrics(
-        pol.actor, spec["followers"], spec["eval_episodes"], spec["eval_steps"], spec["eval_seed"], st.sim, st.reward
-    )
+        pol.actor, spec["followers"], episodes=spec["eval_episodes"], steps=spec["eval_steps"], seed=spec["eval_seed"],
+        sim=st.sim, reward=st.reward,
+    )  # fmt: skip
     # The run folder stays where the job ran (on a Ray cluster: a worker's disk); the report needs
     # only the learning curve and the policy, so they travel back with the result.
     run_dir = out / run_name(emb, seed)
@@ -189,6 +190,7 @@ def reproduce(
     preset: str = "quick",
     embeddings: tuple[str, ...] = EMBEDDING_ORDER,
     seeds: tuple[int, ...] | None = None,
+    *,
     workers: int = 2,
     ray_address: str | None = None,
     eval_seed: int = 10_000,
@@ -224,7 +226,10 @@ def reproduce(
     for e in embeddings:
         for s in seeds:
             sim, scenario, reward = split_overrides(rp.env_overrides())
-            st = Settings([e], [s], preset, train, sim, scenario, reward, NetConfig())
+            st = Settings(
+                embeddings=[e], seeds=[s], preset=preset, train=train, sim=sim, scenario=scenario, reward=reward,
+                net=NetConfig(),
+            )  # fmt: skip
             specs.append(
                 {
                     "settings": st.to_json(),
@@ -257,13 +262,13 @@ def reproduce(
     return files
 
 
-def _episode_metrics(policy, followers, episodes: int, steps: int, seed: int, sim=None, reward=None) -> dict:
+def _episode_metrics(policy, followers, *, episodes: int, steps: int, seed: int, sim=None, reward=None) -> dict:
     """``{str(n): {metric: [per-episode values]}}`` on the test protocol, for each n."""
     from fwflock.eval.evaluate import evaluate_policy
 
     out = {}
     for n in followers:
-        res = evaluate_policy(policy, n, episodes, steps, seed, sim, reward)
+        res = evaluate_policy(policy, n, episodes=episodes, steps=steps, seed=seed, sim=sim, reward=reward)
         out[str(n)] = {k: v.tolist() for k, v in res._asdict().items()}
     return out
 
@@ -271,7 +276,9 @@ def _episode_metrics(policy, followers, episodes: int, steps: int, seed: int, si
 def _rule_result(rp: Preset, eval_seed: int) -> dict[str, Any]:
     from fwflock.eval.rule import rule_controller
 
-    evals = _episode_metrics(rule_controller(), rp.followers, rp.eval_episodes, rp.eval_steps, eval_seed)
+    evals = _episode_metrics(
+        rule_controller(), rp.followers, episodes=rp.eval_episodes, steps=rp.eval_steps, seed=eval_seed
+    )
     return {"embedding": "rule", "seed": None, "run": None, "policy": None, "episodes": 0, "eval": evals}
 
 

@@ -35,8 +35,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     shield, links = shield_config(args), link_config(args)
     with cells_bar(len(leaders) * len(args.followers), args.no_progress) as bar:
         rows = evaluate_table(
-            ctrl, args.followers, args.episodes, args.steps, args.seed, sim, reward, leaders, shield, links, bar.update
-        )
+            ctrl, args.followers, episodes=args.episodes, steps=args.steps, seed=args.seed, sim=sim, reward=reward,
+            leaders=leaders, shield=shield, links=links, on_cell=bar.update,
+        )  # fmt: skip
     extras = (", shielded" if shield else "") + ("" if links.perfect else f", links {describe(links)}")
     print(f"# {what}{extras}; seed {args.seed}; deterministic actions; mean ± std over episodes")
     print(format_table(rows))
@@ -98,8 +99,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         for (name, file), (ctrl, sim, reward) in sources.items():
             bar.set_description(name)
             per_file[name, file] = evaluate_table(
-                ctrl, args.followers, args.episodes, args.steps, args.seed, sim, reward, leaders, shield, links,
-                bar.update, per_episode=len(methods[name]) > 1,
+                ctrl, args.followers, episodes=args.episodes, steps=args.steps, seed=args.seed, sim=sim,
+                reward=reward, leaders=leaders, shield=shield, links=links, on_cell=bar.update,
+                per_episode=len(methods[name]) > 1,
             )  # fmt: skip
     results = {name: _pooled([per_file[name, f] for f in files]) for name, files in methods.items()}
     extras = (", shielded" if shield else "") + ("" if links.perfect else f", links {describe(links)}")
@@ -181,8 +183,9 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
             load_policy(name)  # a bad one fails before any work
     shield = shield_config(args)
     md = robustness(
-        args.out, args.checkpoint, args.followers, args.delays, args.losses, leaders, args.episodes, args.steps,
-        args.seed, shield, args.workers, args.ray, progress=not args.no_progress, intent=args.intent,
+        args.out, policies=args.checkpoint, followers=args.followers, delays=args.delays, losses=args.losses,
+        leaders=leaders, episodes=args.episodes, steps=args.steps, seed=args.seed, shield=shield,
+        workers=args.workers, ray_address=args.ray, progress=not args.no_progress, intent=args.intent,
         commands=args.commands,
     )  # fmt: skip
     print(md.read_text())

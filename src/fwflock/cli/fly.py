@@ -105,7 +105,10 @@ def _cmd_squad(args: argparse.Namespace) -> int:
         guard = Shield.build(sim, shield)
         ctrl = guard.wrap(ctrl, record=True)
         what += ", shielded"
-    flight = fly_squad(ctrl, sim, reward, args.seed, args.initial, args.join, args.join_at, args.steps, args.leader)
+    flight = fly_squad(
+        ctrl, sim, reward, seed=args.seed, initial=args.initial, join=args.join, join_at=args.join_at,
+        steps=args.steps, leader=args.leader,
+    )  # fmt: skip
     if guard is not None:
         flight.shielded = guard.record_flock0()
     out = Path(args.out)

@@ -118,7 +118,9 @@ def _cmd_gcs(args: argparse.Namespace) -> int:
         args.checkpoint, cfg, highfi, seed=args.seed, shield=shield_config(args), links=link_config(args),
         record=record,
     )  # fmt: skip
-    access = Access.for_server(args.host, args.port, token, secure, args.allow_host, args.allow_origin)
+    access = Access.for_server(
+        args.host, args.port, token, secure=secure, allow_hosts=args.allow_host, allow_origins=args.allow_origin
+    )
     shown = "127.0.0.1" if args.host in ("0.0.0.0", "::", "") else args.host
     shown = f"[{shown}]" if ":" in shown else shown
     base = f"{'https' if secure else 'http'}://{shown}:{args.port}/"
@@ -142,7 +144,10 @@ def _cmd_gcs(args: argparse.Namespace) -> int:
 
         threading.Timer(1.0, webbrowser.open, (url,)).start()
     app = create_app(flight, access=access)
-    uvicorn.Server(uvicorn_config(app, args.host, args.port, cfg.handshake_timeout, args.certfile, args.keyfile)).run()
+    config = uvicorn_config(
+        app, args.host, args.port, handshake_timeout=cfg.handshake_timeout, certfile=args.certfile, keyfile=args.keyfile
+    )
+    uvicorn.Server(config).run()
     return 0
 
 

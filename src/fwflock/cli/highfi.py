@@ -44,19 +44,27 @@ def _cmd_highfi(args: argparse.Namespace) -> int:
             args.checkpoint,
             args.out,
             cfg,
-            args.seeds,
-            args.winds,
-            args.onnx,
-            args.workers,
-            print,
-            args.turbulence,
-            shield,
-            link_config(args),
+            seeds=args.seeds,
+            winds=args.winds,
+            onnx=args.onnx,
+            workers=args.workers,
+            log=print,
+            turbulences=args.turbulence,
+            shield=shield,
+            links=link_config(args),
             progress=not args.no_progress,
         )
         print(f"batch: {Path(args.out) / 'batch.md'}")
         return 0
-    summary = run_flight(args.checkpoint, args.out, cfg, args.seed, args.onnx, shield_config(args), link_config(args))
+    summary = run_flight(
+        args.checkpoint,
+        args.out,
+        cfg,
+        seed=args.seed,
+        onnx=args.onnx,
+        shield=shield_config(args),
+        links=link_config(args),
+    )
     print(json.dumps({k: v for k, v in summary.items() if k != "highfi"}, indent=2))
     out = Path(args.out)
     print(f"figure: {out / 'highfi.png'}\ntrajectory: {out / 'trajectory.csv'}\nsummary: {out / 'summary.json'}")

@@ -15,11 +15,11 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     try:
         files = reproduce(
             args.out,
-            args.preset,
-            tuple(args.embedding),
-            tuple(args.seeds) if args.seeds is not None else None,
-            args.workers,
-            args.ray,
+            preset=args.preset,
+            embeddings=tuple(args.embedding),
+            seeds=tuple(args.seeds) if args.seeds is not None else None,
+            workers=args.workers,
+            ray_address=args.ray,
             episodes=args.episodes,
         )
     except StoppedError as e:

@@ -141,6 +141,7 @@ def robustness(
     delays: list[int],
     losses: list[float],
     leaders: tuple[str, ...],
+    *,
     episodes: int = 50,
     steps: int = 180,
     seed: int = 60000,

@@ -17,6 +17,7 @@ def fly_squad(
     controller: Controller,
     sim: SimConfig | None = None,
     reward: RewardConfig | None = None,
+    *,
     seed: int = 0,
     initial: int = 4,
     join: int = 4,

@@ -68,6 +68,7 @@ def run_batch(
     cfg: HighFiConfig,
     seeds: list[int],
     winds: list[float],
+    *,
     onnx: bool = False,
     workers: int = 2,
     log=print,
