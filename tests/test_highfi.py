@@ -201,3 +201,26 @@ def test_a_batch_flies_through_the_links_it_is_given(tmp_path):
     (flight,) = json.loads((tmp_path / "batch" / "batch.json").read_text())["flights"]
     assert flight["links"]["delay"] == 1 and flight["links"]["loss"] == 0.5
     assert flight["reward"] == one["reward"] and flight["min_distance"] == one["min_distance"]
+
+
+def test_a_wind_ramp_spares_the_airspeed_the_step_of_a_wind_switched_on_at_once():
+    """A 10 m/s wind switched on after the still-air trim steps each X8's airspeed by the wind along
+    its heading (into the wind up, downwind towards a stall); risen over 10 s, the autopilot holds
+    15 m/s within about a metre per second, and the wind is whole once the ramp is over."""
+    f = LocalFrame()
+    spread = {}
+    for ramp in (0.0, 10.0):
+        for psi in (0.0, math.pi):  # north into a wind from the north, and south with it
+            u = X8(f, 0.0, 0.0, psi, 15.0, wind_speed=10.0, wind_from=0.0, wind_ramp=ramp)
+            v = []
+            for _ in range(24):
+                u.run(0.5)
+                v.append(u.state()[4])
+            spread[ramp, psi] = (min(v), max(v))
+            assert u.fdm["atmosphere/wind-north-fps"] * 0.3048 == pytest.approx(-10.0)  # blowing south
+    assert spread[0.0, 0.0][1] > 21.0 and spread[0.0, math.pi][0] < 9.0
+    for psi in (0.0, math.pi):
+        lo, hi = spread[10.0, psi]
+        assert 13.8 < lo and hi < 16.2, (psi, lo, hi)
+    with pytest.raises(ConfigError, match=r"HighFiConfig\.wind_ramp"):
+        HighFiConfig(wind_ramp=-1.0)

@@ -506,6 +506,9 @@ class HighFiConfig:
     """Direction the steady wind blows from [deg, clockwise from north]."""
     turbulence: str = field("none", choices=TURBULENCE)
     """JSBSim's MIL-F-8785C / MIL-HDBK-1797 Dryden turbulence: none, light, moderate or severe."""
+    wind_ramp: float = field(0.0, lo=0, hi=120, unit="s")
+    """Seconds over which the steady wind rises linearly from 0 after each UAV's still-air trim (0:
+    at once, which steps each UAV's airspeed by the wind's component along its heading). Ours."""
     leader_roll_schedule: tuple[float, ...] = field(
         (0.0, 15.0, 0.0, -15.0, 0.0, 20.0, -10.0, 0.0), lo=-30, hi=30, unit="deg"
     )

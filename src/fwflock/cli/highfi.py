@@ -22,7 +22,7 @@ def _highfi_config(args: argparse.Namespace):
     kw = {"followers": args.followers, "duration": args.duration, "wind_speed": args.wind_speed}
     if len(args.turbulence) > 1 and not args.batch:
         raise ConfigError("--turbulence takes one level for a single flight (several only with --batch)")
-    kw.update(wind_from=args.wind_from, turbulence=args.turbulence[0])
+    kw.update(wind_from=args.wind_from, turbulence=args.turbulence[0], wind_ramp=args.wind_ramp)
     return HighFiConfig(**kw)
 
 
@@ -115,6 +115,10 @@ def add_highfi(sub: argparse._SubParsersAction) -> None:
     hf.add_argument("--duration", type=float, default=200.0, help="flight time [s]")
     hf.add_argument("--wind-speed", type=float, default=0.0, help="steady wind [m/s]")
     hf.add_argument("--wind-from", type=float, default=270.0, help="direction the wind blows from [deg]")
+    hf.add_argument(
+        "--wind-ramp", type=float, default=0.0,
+        help="seconds over which the wind rises from 0 after the still-air trim (0: at once; HighFiConfig.wind_ramp)",
+    )  # fmt: skip
     hf.add_argument(
         "--turbulence", nargs="+", default=["none"], help="none, light, moderate, severe (Dryden); several with --batch"
     )

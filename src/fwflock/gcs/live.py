@@ -87,7 +87,7 @@ class JSBSimSquad:
         self.spawned += 1
         self.uavs[slot] = X8(
             self.frame, x, y, psi, v, h.altitude, h.jsbsim_rate, h.wind_speed, h.wind_from, h.turbulence,
-            seed=self.seed * 101 + self.spawned,
+            seed=self.seed * 101 + self.spawned, wind_ramp=h.wind_ramp,
         )  # fmt: skip
         self._read(slot)
 

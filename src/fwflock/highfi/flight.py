@@ -101,6 +101,7 @@ def fly_highfi(
             cfg.wind_from,
             cfg.turbulence,
             seed=seed * 101 + i,
+            wind_ramp=cfg.wind_ramp,
         )
         for i, s in enumerate(init)
     ]

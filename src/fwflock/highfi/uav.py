@@ -72,6 +72,7 @@ class X8:
         altitude: altitude [m] (also the altitude-hold setpoint).
         rate: JSBSim integration rate [Hz].
         wind_speed, wind_from: steady wind [m/s], direction it blows from [deg from north].
+        wind_ramp: seconds over which that wind rises from 0 (0: at once).
         turbulence: none, light, moderate or severe (Dryden, MIL-F-8785C).
         seed: seed (>= 0) of JSBSim's random generators (turbulence).
     """
@@ -89,6 +90,7 @@ class X8:
         wind_from: float = 0.0,
         turbulence: str = "none",
         seed: int = 0,
+        wind_ramp: float = 0.0,
     ) -> None:
         jsbsim = require_jsbsim()
         self.frame = frame
@@ -119,8 +121,9 @@ class X8:
         # airspeed steps by the wind's component along the heading, and the autopilot recovers
         # within a few seconds (a gust at the start; see README).
         to = math.radians(wind_from + 180.0)  # the air moves toward this direction
-        fdm["atmosphere/wind-north-fps"] = wind_speed * math.cos(to) / FT
-        fdm["atmosphere/wind-east-fps"] = wind_speed * math.sin(to) / FT
+        self.wind_ned = (wind_speed * math.cos(to) / FT, wind_speed * math.sin(to) / FT)  # [ft/s]
+        self.wind_ramp = wind_ramp
+        self._set_wind(0.0 if wind_ramp > 0 else 1.0)
         if turbulence != "none":
             fdm["atmosphere/turb-type"] = 3  # Milspec (Dryden)
             fdm["atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"] = TURBULENCE_WIND20[turbulence] * KT / FT
@@ -149,10 +152,17 @@ class X8:
         if altitude is not None:
             self.fdm["ap/altitude-setpoint-ft"] = altitude / FT
 
+    def _set_wind(self, share: float) -> None:
+        """The steady wind at ``share`` of its speed."""
+        self.fdm["atmosphere/wind-north-fps"] = share * self.wind_ned[0]
+        self.fdm["atmosphere/wind-east-fps"] = share * self.wind_ned[1]
+
     def run(self, seconds: float) -> None:
         """Advance JSBSim by ``seconds`` (a whole number of integration steps)."""
         fdm = self.fdm
         for _ in range(round(seconds / fdm.get_delta_t())):
+            if self.wind_ramp > 0 and (t := self.time) <= self.wind_ramp:
+                self._set_wind(min(1.0, t / self.wind_ramp))
             fdm.run()
 
     def state(self) -> tuple[float, float, float, float, float]:
