@@ -221,6 +221,6 @@ def test_a_wind_ramp_spares_the_airspeed_the_step_of_a_wind_switched_on_at_once(
     assert spread[0.0, 0.0][1] > 21.0 and spread[0.0, math.pi][0] < 9.0
     for psi in (0.0, math.pi):
         lo, hi = spread[10.0, psi]
-        assert 13.8 < lo and hi < 16.2, (psi, lo, hi)
+        assert lo > 13.8 and hi < 16.2, (psi, lo, hi)
     with pytest.raises(ConfigError, match=r"HighFiConfig\.wind_ramp"):
         HighFiConfig(wind_ramp=-1.0)
