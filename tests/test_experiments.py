@@ -63,3 +63,19 @@ def test_pair_bounds_order_the_joint_optimum_above_both_guarantees(capsys):
     assert r["distance"] == 200.0 and abs(r["closing_speed"] - 30.0) < 1e-4 and r["joint_1"] > 80.0
     assert pb.main(["--followers", "3", "--episodes", "2", "--flock", "2", "--pair", "0", "1"]) == 2
     assert "--flock" in capsys.readouterr().err
+
+
+def test_wind_transfer_tables_every_cell_of_every_controller():
+    wt = _script("wind_transfer")
+
+    def flight(tb, w, close, gap, rho, reward):
+        return {"highfi": {"turbulence": tb, "wind_speed": w}, "collisions": close, "min_distance": gap,
+                "mean_rho": rho, "reward": reward}  # fmt: skip
+
+    a = {"flights": [flight("light", 8.0, 0, 3.0, 70.0, -20.0), flight("light", 8.0, 2, 1.5, 80.0, -30.0)]}
+    b = {"flights": [flight("light", 8.0, 0, 4.0, 60.0, -10.0), flight("light", 8.0, 0, 5.0, 62.0, -12.0)]}
+    cells = wt.cell_rows(a)[("light", 8.0)]
+    assert cells == {"flights": 2, "close": 1, "closest": 1.5, "mean_rho": 75.0, "reward": -25.0}
+    text = wt.table({"semp": wt.cell_rows(a), "rule": wt.cell_rows(b)}, "# head")
+    assert "| light | 8 | 1/2 < 2 m, closest 1.50 m, rho 75.0 m, reward -25.0 | 0/2 < 2 m" in text
+    assert "| semp | 1 of 2 | 1.50 | 75.0 | -25.0 |" in text and "| rule | 0 of 2 | 4.00 | 61.0 | -11.0 |" in text
