@@ -10,19 +10,12 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "experiments"))
 
 from fwflock.config import ConfigError, ShieldConfig, SimConfig
-from fwflock.mdp.observation import Observation, observe
+from fwflock.mdp.observation import observe
 from fwflock.safety.shield import Shield
 from shield_research import PLAN_QUANTUM, RESEARCH_REACTS, ResearchShield, ResearchShieldConfig, main
+from test_safety import _pair
 
 SIM = SimConfig()
-
-
-def _pair(other, phi=0.0, v=15.0):
-    """One ego (in its own frame) and one other follower ``other = (x, y, dpsi, phi_j, v_j)``."""
-    s_e = torch.zeros(1, 1, 9)
-    s_e[..., 3], s_e[..., 6] = phi, v
-    s_o = torch.tensor(other, dtype=torch.float32).view(1, 1, 1, 5)
-    return Observation(s_e, s_o, torch.ones(1, 1, 1, dtype=torch.bool), torch.ones(1, 1, dtype=torch.bool))
 
 
 def test_build_picks_the_research_shield_and_its_config_widens_react_only():

@@ -36,8 +36,8 @@ def _cell(spec: dict[str, Any]) -> dict[str, Any]:
     links = LinkConfig(delay=spec["delay"], loss=spec["loss"], intent=spec["intent"], commands=spec["commands"])
     shield = ShieldConfig(**spec["shield"]) if spec["shield"] else None
     res = evaluate_policy(
-        ctrl, spec["followers"], spec["episodes"], spec["steps"], spec["seed"], sim, reward,
-        leader=spec["leader"], shield=shield, links=links,
+        ctrl, spec["followers"], episodes=spec["episodes"], steps=spec["steps"], seed=spec["seed"], sim=sim,
+        reward=reward, leader=spec["leader"], shield=shield, links=links,
     )  # fmt: skip
     keys = ("policy", "leader", "followers", "delay", "loss")
     return {**{k: spec[k] for k in keys}, "shielded": shield is not None, **summarize(res)}
