@@ -59,7 +59,9 @@ def _batch_job(spec: dict[str, Any]) -> dict:
     cfg = HighFiConfig(**{**spec["cfg"], "leader_roll_schedule": tuple(spec["cfg"]["leader_roll_schedule"])})
     shield = ShieldConfig(**spec["shield"]) if spec.get("shield") else None
     links = LinkConfig(**spec["links"]) if spec.get("links") else None
-    return run_flight(spec["checkpoint"], spec["out"], cfg, seed=spec["seed"], onnx=spec["onnx"], shield=shield, links=links)
+    return run_flight(
+        spec["checkpoint"], spec["out"], cfg, seed=spec["seed"], onnx=spec["onnx"], shield=shield, links=links
+    )
 
 
 def run_batch(
