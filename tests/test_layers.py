@@ -24,6 +24,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("train", ("fwflock.train",)),
     ("eval", ("fwflock.eval",)),
     ("highfi", ("fwflock.highfi",)),
+    ("mavlink", ("fwflock.mavlink",)),
     ("gcs", ("fwflock.gcs",)),
     ("reproduce", ("fwflock.reproduce",)),
     ("cli", ("fwflock.cli",)),

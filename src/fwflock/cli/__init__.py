@@ -7,10 +7,10 @@ import sys
 from pathlib import Path
 from typing import NoReturn
 
-from fwflock.cli import evaluate, fly, gcs, highfi, policy, reproduce, train
+from fwflock.cli import evaluate, fly, gcs, highfi, policy, reproduce, sitl, train
 from fwflock.config import ConfigError
 
-OUT_FOLDERS = ("fly", "squad", "highfi", "highfi-check", "highfi-fit", "robustness")
+OUT_FOLDERS = ("fly", "squad", "highfi", "highfi-check", "highfi-fit", "robustness", "sitl")
 
 
 OUT_FILES = ("export",)
@@ -43,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     highfi.add_highfi_check(sub)
     highfi.add_highfi_fit(sub)
     evaluate.add_robustness(sub)
+    sitl.add_sitl(sub)
     gcs.add_gcs(sub)
     train.add_nets(sub)
     return p

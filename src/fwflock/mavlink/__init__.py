@@ -1,0 +1,1 @@
+"""MAVLink: simulated vehicles and the follower companion that flies real autopilots."""

@@ -1,0 +1,642 @@
+"""The follower companion (``fwflock follow``): a trained policy flies ArduPlane followers in GUIDED.
+
+One process per follower, decentralized as in the paper (or, with ``--swarm``, every follower of a
+swarm file from one process, each still deciding from its own view). Over MAVLink 2 (pymavlink,
+``ardupilotmega`` dialect) it reads every vehicle's telemetry and, once per decision step
+(``SimConfig.dt``) on the leader's clock (``time_boot_ms``, so a simulated speedup works), builds
+each follower's observation (eqs. 2-3) with :func:`fwflock.mdp.observation.observe`, runs the policy
+(:func:`fwflock.eval.follower.decide_each`), optionally through the shield, turns the action into
+roll and airspeed setpoints (eqs. 4-5, :func:`fwflock.sim.kinematics.action_to_setpoint`) and sends
+them to the follower's autopilot. Altitude stays with the autopilot.
+
+=====================  ===================================================  ==========================
+Read (each vehicle)    use                                                  rate
+=====================  ===================================================  ==========================
+HEARTBEAT              type must be MAV_TYPE_FIXED_WING; custom_mode: mode  as sent (1 Hz)
+GLOBAL_POSITION_INT    lat/lon 1e-7 deg -> :class:`LocalFrame` x, y          as sent
+ATTITUDE               roll phi; yaw -> psi = -yaw; time_boot_ms: clock      as sent
+VFR_HUD                airspeed v                                           as sent
+NAV_CONTROLLER_OUTPUT  leader: nav_roll (phi_d^l), airspeed + aspd_error     as sent
+                       (v_d^l)
+COMMAND_ACK            DO_CHANGE_SPEED / DO_SET_MODE answered               as sent
+=====================  ===================================================  ==========================
+
+=====================  ===================================================  ==========================
+Sent (each follower)   content                                              rate
+=====================  ===================================================  ==========================
+HEARTBEAT              MAV_TYPE_ONBOARD_CONTROLLER, on every link           1 Hz wall clock
+SET_ATTITUDE_TARGET    q = (roll phi_d, pitch 0, yaw 0), type_mask           once per decision, GUIDED
+                       :data:`ATTITUDE_MASK`                                only
+COMMAND_LONG           MAV_CMD_DO_CHANGE_SPEED (param1 0 airspeed, param2   when v_d changes by
+                       v_d m/s), acknowledged, retried                      >= ``speed_step``, GUIDED
+COMMAND_LONG           MAV_CMD_DO_SET_MODE GUIDED, with ``--take-guided``   once at start
+=====================  ===================================================  ==========================
+
+Leader setpoints. The policy was trained with ``SimConfig.leader_setpoint_obs = "coming"``: s_6^e
+and s_9^e are the setpoints the leader flies over the coming step. Over MAVLink the follower sees
+the leader's NAV_CONTROLLER_OUTPUT.nav_roll, the roll its controller flies to *now*, and the
+airspeed target VFR_HUD.airspeed + NAV_CONTROLLER_OUTPUT.aspd_error (ArduPlane sends aspd_error as
+target minus measured airspeed, m/s). For a leader holding a setpoint that is the coming one; a
+step change reaches the followers only after the leader's controller took it, up to one telemetry
+period later, so a change is seen as in the ``"flown"`` convention. Until the leader's first
+NAV_CONTROLLER_OUTPUT its current roll and airspeed stand in.
+
+Failsafes (:class:`FollowConfig`): the leader's telemetry older than ``leader_timeout`` (wall
+clock) stops all commands (ArduPlane's GUIDED_TIMEOUT then flies the guided loiter); a peer older
+than ``peer_timeout`` (wall clock or leader clock, whichever is larger) is dropped, and until then
+is dead-reckoned as :mod:`fwflock.safety.links` does (eq. 1 without disturbance, roll and airspeed
+held, one decision step at a time); a follower's own telemetry older than ``self_timeout`` stops
+commanding it; every link silent for ``end_timeout`` ends the run. A follower not in GUIDED is never
+commanded. Impossible values (NaN, INT32_MAX latitude, out of range) drop the message and are
+counted. Nothing here arms, takes off, lands or sets a mode, except ``take_guided``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import struct
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+
+from fwflock.config import ConfigError, ShieldConfig, SimConfig
+from fwflock.eval.follower import decide_each
+from fwflock.eval.rollout import CSV_HEADER, csv_step
+from fwflock.highfi.uav import LocalFrame
+from fwflock.mdp.observation import Observation, observe
+from fwflock.safety.links import MAX_RECKONING
+from fwflock.safety.shield import Shield
+from fwflock.sim.kinematics import FixedWingKinematics, action_bounds, action_to_setpoint
+
+GUIDED = 15
+"""ArduPlane's GUIDED in HEARTBEAT.custom_mode."""
+ATTITUDE_MASK = 0b01111110
+"""SET_ATTITUDE_TARGET.type_mask for roll only. ArduPlane (``GCS_MAVLINK_Plane::handle_set_attitude_target``
+in ``ArduPlane/GCS_Mavlink.cpp``) inverts the mask (``type_mask ^ 0xFF``), keeps ``& 0b10000111``
+(attitude plus the three "rate" bits, which it reads as roll/pitch/yaw selectors) and forces the roll
+when ``attitude_mask & 0b10000001``; pitch (bit 1) and yaw (bit 2) stay ignored, and throttle
+(bit 6, ``type_mask & 0b01000000`` after inversion) too, so altitude and speed stay with TECS."""
+COMPANION_COMPONENT = 191
+"""MAV_COMP_ID_ONBOARD_COMPUTER: the companion shares its vehicle's system id."""
+INT32_MAX = 2**31 - 1
+
+
+@dataclass(frozen=True)
+class FollowConfig:
+    """The companion's timeouts and command rules (flags of ``fwflock follow``)."""
+
+    leader_timeout: float = 3.0
+    """Leader telemetry older than this stops all commands [s] (``--leader-timeout``)."""
+    peer_timeout: float = 5.0
+    """A peer older than this is dropped; until then it is dead-reckoned [s] (``--peer-timeout``)."""
+    self_timeout: float = 3.0
+    """A follower's own telemetry older than this stops commanding it [s] (``--self-timeout``)."""
+    end_timeout: float = 10.0
+    """Every link silent this long ends the run [s] (``--end-timeout``)."""
+    ack_timeout: float = 0.5
+    """Wall time to wait for a COMMAND_ACK before resending [s]."""
+    ack_tries: int = 3
+    """Sends of one command before giving up on its COMMAND_ACK."""
+    speed_step: float = 0.1
+    """A new airspeed setpoint closer than this to the last one sent is not sent [m/s]."""
+
+    def __post_init__(self) -> None:
+        for name in ("leader_timeout", "peer_timeout", "self_timeout", "end_timeout", "ack_timeout"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                flag = name.replace("_", "-")
+                raise ConfigError(f"FollowConfig.{name} (--{flag}) must be a finite number > 0 s (got {value})")
+        if self.ack_tries < 1:
+            raise ConfigError(f"FollowConfig.ack_tries must be >= 1 (got {self.ack_tries})")
+        if not self.speed_step >= 0:
+            raise ConfigError(f"FollowConfig.speed_step must be >= 0 m/s (got {self.speed_step})")
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """One vehicle to listen to: its connection string, role and, if known, system id."""
+
+    conn: str
+    role: str  # "leader", "follower" (flown here) or "peer" (a follower flown by another process)
+    sysid: int | None = None
+    name: str = ""
+
+
+@dataclass
+class Telemetry:
+    """The latest valid values a vehicle sent (SI units, radians); None until received."""
+
+    sysid: int | None = None
+    compid: int = 1
+    fixed_wing: bool | None = None
+    mode: int | None = None
+    lat: float | None = None  # deg
+    lon: float | None = None
+    vn: float = 0.0  # ground velocity north, east [m/s]
+    ve: float = 0.0
+    roll: float | None = None
+    yaw: float | None = None
+    airspeed: float | None = None
+    nav_roll: float | None = None
+    aspd_error: float | None = None
+    rx_wall: float | None = None  # wall time of the last valid state message
+    rx_clock: float | None = None  # leader clock [s] at that message
+    bad: Counter = field(default_factory=Counter)
+
+    def ready(self) -> bool:
+        return None not in (self.lat, self.roll, self.yaw, self.airspeed)
+
+
+def read_swarm(path: str | Path) -> tuple[list[VehicleSpec], str | None]:
+    """The vehicles of a swarm file and its signing key file, if any.
+
+    The format ``fwflock sitl`` writes (:mod:`fwflock.mavlink.sitl`): ``[[vehicle]]`` tables with
+    ``sysid``, ``role`` ("leader" or "follower") and ``companion`` (the connection string), and an
+    optional top-level ``signing_key`` (a path). Other keys (``gcs``, ``origin_lat``) are ignored:
+    the local frame's origin is the leader's first fix.
+    """
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        try:
+            import tomli as tomllib
+        except ModuleNotFoundError:
+            raise ConfigError("--swarm needs Python 3.11 (tomllib) or the tomli package") from None
+    try:
+        doc = tomllib.loads(Path(path).read_text())
+    except OSError as e:
+        raise ConfigError(f"--swarm {path}: cannot read it ({e.strerror or e})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"--swarm {path}: not TOML ({e})") from None
+    rows = doc.get("vehicle")
+    if not isinstance(rows, list) or not rows:
+        raise ConfigError(f"--swarm {path}: no [[vehicle]] tables")
+    specs = []
+    for k, row in enumerate(rows):
+        role, conn, sysid = row.get("role"), row.get("companion"), row.get("sysid")
+        if role not in ("leader", "follower") or not isinstance(conn, str) or not isinstance(sysid, int):
+            raise ConfigError(
+                f"--swarm {path}: vehicle {k + 1} needs sysid (int), role (leader or follower) and companion "
+                f"(a connection string); got {row}"
+            )
+        specs.append(VehicleSpec(conn, role, sysid, f"{role} {sysid}"))
+    if sum(s.role == "leader" for s in specs) != 1 or not any(s.role == "follower" for s in specs):
+        raise ConfigError(f"--swarm {path}: needs exactly one leader and at least one follower")
+    key = doc.get("signing_key")
+    if key is not None and not isinstance(key, str):
+        raise ConfigError(f"--swarm {path}: signing_key must be a path (got {key!r})")
+    return specs, key
+
+
+def read_key(path: str | Path) -> bytes:
+    """A MAVLink 2 signing key: a file of exactly 32 bytes, or of 64 hex digits (as ``fwflock sitl`` takes)."""
+    try:
+        key = Path(path).read_bytes()
+    except OSError as e:
+        raise ConfigError(f"--signing-key {path}: cannot read it ({e.strerror or e})") from None
+    text = key.strip()
+    if len(text) == 64 and all(c in b"0123456789abcdefABCDEF" for c in text):
+        return bytes.fromhex(text.decode())
+    if len(key) != 32:
+        raise ConfigError(f"--signing-key {path}: a key is exactly 32 bytes or 64 hex digits (got {len(key)} bytes)")
+    return key
+
+
+def _finite(*values: float) -> bool:
+    return all(isinstance(v, int | float) and math.isfinite(v) for v in values)
+
+
+class _Link:
+    """One vehicle's MAVLink connection and what it has sent."""
+
+    def __init__(self, spec: VehicleSpec, index: int, key: bytes | None, tlog, clock: Callable[[], float]) -> None:
+        os.environ.setdefault("MAVLINK20", "1")  # before pymavlink's first import: MAVLink 2 framing
+        from pymavlink import mavutil
+
+        self.spec, self.index, self.name = spec, index, spec.name or f"{spec.role} {index}"
+        try:
+            self.conn = mavutil.mavlink_connection(
+                spec.conn,
+                source_system=spec.sysid or 255,
+                source_component=COMPANION_COMPONENT,
+                dialect="ardupilotmega",
+                autoreconnect=False,
+            )
+        except Exception as e:  # pymavlink raises what its transports raise
+            raise ConfigError(f"{self.name}: cannot open {spec.conn!r} ({type(e).__name__}: {e})") from None
+        self.mav = self.conn.mav
+        if key is not None:
+            self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=None)
+        self.tlog, self.clock = tlog, clock
+        self.mav.set_send_callback(self._log_sent)
+        self.t = Telemetry(sysid=spec.sysid)
+        self.rejected = 0  # frames dropped: unsigned, wrongly signed or corrupt
+        self.said: dict[str, str] = {}
+
+    def _log_sent(self, msg) -> None:
+        self._log(msg)
+
+    def _log(self, msg) -> None:
+        if self.tlog is not None:
+            usec = int(time.time() * 1e6) & ~3
+            self.tlog.write(struct.pack(">Q", usec) + bytes(msg.get_msgbuf()))
+
+    def say_once(self, topic: str, line: str) -> None:
+        """Print ``line`` when it differs from the last one said on ``topic``."""
+        if self.said.get(topic) != line:
+            self.said[topic] = line
+            print(f"follow: {self.name}: {line}", flush=True)
+
+    def poll(self) -> list:
+        """The messages waiting, bad frames counted and dropped."""
+        out = []
+        for _ in range(1000):  # a bounded drain per loop: one flooding link cannot starve the others
+            try:
+                msg = self.conn.recv_msg()
+            except (OSError, ValueError) as e:
+                self.say_once("link", f"receive error ({type(e).__name__}: {e})")
+                break
+            if msg is None:
+                break
+            if msg.get_type() == "BAD_DATA":
+                self.rejected += 1
+                continue
+            self._log(msg)
+            out.append(msg)
+        return out
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.conn.close()
+
+
+class Companion:
+    """Flies the ``follower`` vehicles of ``specs`` behind the ``leader``, with ``peer`` vehicles observed.
+
+    Args:
+        specs: every vehicle to listen to (exactly one leader; followers flown here; peers only read).
+        actor: a follower actor from :func:`fwflock.eval.follower.follower_actor`.
+        sim: the config the actor was trained with (dt, bounds, action box).
+        out: the folder for ``trajectory.csv``, ``decisions.csv`` and ``follow.tlog``.
+        shield: the separation shield's config, or None.
+        cfg: timeouts and command rules.
+        key: a 32-byte MAVLink 2 signing key, or None.
+        take_guided: ask each follower once, at start, to switch to GUIDED.
+    """
+
+    def __init__(
+        self,
+        specs: list[VehicleSpec],
+        actor,
+        sim: SimConfig,
+        out: str | Path,
+        shield: ShieldConfig | None = None,
+        cfg: FollowConfig | None = None,
+        key: bytes | None = None,
+        take_guided: bool = False,
+    ) -> None:
+        self.cfg, self.sim, self.actor = cfg or FollowConfig(), sim, actor
+        self.out = Path(out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.tlog = open(self.out / "follow.tlog", "wb")  # noqa: SIM115 - the run's logs stay open until close()
+        self.links: list[_Link] = []
+        try:
+            for i, s in enumerate(specs):
+                self.links.append(_Link(s, i, key, self.tlog, self.now))
+        except ConfigError:
+            self.close()
+            raise
+        self.leader = next(link for link in self.links if link.spec.role == "leader")
+        self.fleet = [link for link in self.links if link.spec.role != "leader"]  # every follower slot
+        self.flown = [link for link in self.fleet if link.spec.role == "follower"]
+        self.guard = Shield.build(sim, shield) if shield is not None else None
+        self.high = torch.tensor(action_bounds(sim))
+        self.kinematics = FixedWingKinematics(sim)
+        self.take_guided = take_guided
+        self.frame: LocalFrame | None = None
+        self.clock_ms: int | None = None  # the leader's latest time_boot_ms
+        self.next_ms: int | None = None
+        self.step = 0
+        self.sent_speed: dict[int, float] = {}
+        self.pending: dict[tuple[int, int], list] = {}  # (link, command) -> [params, sent at, tries]
+        self.acked: Counter = Counter()
+        self.commands: Counter = Counter()
+        self.asked_guided: set[int] = set()
+        self.last_beat = 0.0
+        self.started = time.monotonic()
+        self.csv = open(self.out / "trajectory.csv", "w", newline="")  # noqa: SIM115
+        self.csv.write(CSV_HEADER)
+        self.decisions = open(self.out / "decisions.csv", "w", newline="")  # noqa: SIM115
+        self.decisions.write("step,time_boot_ms,uav,sysid,mode,commanded,phi_d,v_d,shielded\r\n")
+
+    def now(self) -> float:
+        """The leader clock [s] (0 before its first timestamped message)."""
+        return (self.clock_ms or 0) / 1000.0
+
+    # --- receiving -------------------------------------------------------------------------
+    def _handle(self, link: _Link, msg) -> None:
+        t, kind = link.t, msg.get_type()
+        src, comp = msg.get_srcSystem(), msg.get_srcComponent()
+        if kind == "HEARTBEAT":
+            from pymavlink import mavutil
+
+            if msg.autopilot == mavutil.mavlink.MAV_AUTOPILOT_INVALID:  # a GCS or another companion
+                return
+            if t.sysid is None:
+                t.sysid = src
+                link.mav.srcSystem = src  # the companion shares its vehicle's system id
+            if src != t.sysid:
+                return
+            t.compid = comp
+            if msg.type != mavutil.mavlink.MAV_TYPE_FIXED_WING:
+                raise ConfigError(
+                    f"{link.name} ({link.spec.conn}): HEARTBEAT type {msg.type} is not MAV_TYPE_FIXED_WING "
+                    f"({mavutil.mavlink.MAV_TYPE_FIXED_WING}); fwflock follow flies only fixed-wing vehicles"
+                )
+            t.fixed_wing = True
+            if t.mode != msg.custom_mode and link.spec.role == "follower":
+                in_guided = msg.custom_mode == GUIDED
+                link.say_once("mode", f"mode {msg.custom_mode}: " + ("GUIDED, commanding" if in_guided else
+                              "not GUIDED, not commanding"))  # fmt: skip
+            t.mode = msg.custom_mode
+            return
+        if t.sysid is None or src != t.sysid:
+            return
+        if kind == "COMMAND_ACK":
+            self._ack(link, msg)
+            return
+        if kind == "GLOBAL_POSITION_INT":
+            ok = msg.lat != INT32_MAX and abs(msg.lat) <= 900_000_000 and abs(msg.lon) <= 1_800_000_000
+            ok = ok and not (msg.lat == 0 and msg.lon == 0)  # no fix
+            if not ok:
+                t.bad[kind] += 1
+                return
+            t.lat, t.lon, t.vn, t.ve = msg.lat * 1e-7, msg.lon * 1e-7, msg.vx / 100.0, msg.vy / 100.0
+            if link is self.leader and self.frame is None:
+                self.frame = LocalFrame(t.lat, t.lon)  # the origin at the leader's first fix
+            self._tick(link, msg.time_boot_ms)
+        elif kind == "ATTITUDE":
+            if not (_finite(msg.roll, msg.yaw) and abs(msg.roll) <= math.pi / 2 and abs(msg.yaw) <= 2 * math.pi):
+                t.bad[kind] += 1
+                return
+            t.roll, t.yaw = float(msg.roll), float(msg.yaw)
+            self._tick(link, msg.time_boot_ms)
+        elif kind == "VFR_HUD":
+            if not (_finite(msg.airspeed) and 0 <= msg.airspeed < 100):
+                t.bad[kind] += 1
+                return
+            t.airspeed = float(msg.airspeed)
+            self._tick(link, None)
+        elif kind == "NAV_CONTROLLER_OUTPUT":
+            if not (_finite(msg.nav_roll, msg.aspd_error) and abs(msg.nav_roll) <= 90 and abs(msg.aspd_error) < 100):
+                t.bad[kind] += 1
+                return
+            t.nav_roll, t.aspd_error = math.radians(msg.nav_roll), float(msg.aspd_error)
+
+    def _tick(self, link: _Link, boot_ms: int | None) -> None:
+        """A valid state message: stamp it, and advance the leader clock."""
+        if link is self.leader and boot_ms is not None:
+            if self.clock_ms is not None and boot_ms < self.clock_ms - 5000:  # the leader rebooted
+                self.next_ms = None
+            self.clock_ms = boot_ms if self.clock_ms is None else max(boot_ms, self.clock_ms)
+            if self.next_ms is None or boot_ms < self.next_ms - 2 * self.sim.dt * 1000:
+                self.next_ms = boot_ms
+        link.t.rx_wall, link.t.rx_clock = time.monotonic(), self.now()
+
+    # --- commands --------------------------------------------------------------------------
+    def _command(self, link: _Link, command: int, params: list[float], tries: int = 0) -> None:
+        t = link.t
+        link.conn.mav.command_long_send(t.sysid, t.compid, command, tries, *params)
+        self.pending[(link.index, command)] = [params, time.monotonic(), tries + 1]
+        self.commands[command] += 1
+
+    def _ack(self, link: _Link, msg) -> None:
+        from pymavlink import mavutil
+
+        entry = self.pending.pop((link.index, msg.command), None)
+        if entry is None:
+            return
+        if msg.result == mavutil.mavlink.MAV_RESULT_ACCEPTED:
+            self.acked[msg.command] += 1
+            return
+        name = mavutil.mavlink.enums["MAV_CMD"][msg.command].name
+        link.say_once(f"ack {msg.command}", f"{name} refused (MAV_RESULT {msg.result})")
+        if msg.command == mavutil.mavlink.MAV_CMD_DO_CHANGE_SPEED:
+            self.sent_speed.pop(link.index, None)  # try again at the next decision
+
+    def _retry(self) -> None:
+        from pymavlink import mavutil
+
+        now = time.monotonic()
+        for (index, command), (params, at, tries) in list(self.pending.items()):
+            if now - at < self.cfg.ack_timeout:
+                continue
+            link = self.links[index]
+            if tries >= self.cfg.ack_tries:
+                del self.pending[(index, command)]
+                name = mavutil.mavlink.enums["MAV_CMD"][command].name
+                link.say_once(f"ack {command}", f"no COMMAND_ACK for {name} after {tries} tries")
+                if command == mavutil.mavlink.MAV_CMD_DO_CHANGE_SPEED:
+                    self.sent_speed.pop(index, None)
+            elif link.t.mode == GUIDED or command == mavutil.mavlink.MAV_CMD_DO_SET_MODE:
+                self._command(link, command, params, tries)
+            else:
+                del self.pending[(index, command)]  # it left GUIDED: the command no longer holds
+
+    def _fly(self, link: _Link, phi_d: float, v_d: float) -> None:
+        """Send roll (SET_ATTITUDE_TARGET) and, when it changed, airspeed (MAV_CMD_DO_CHANGE_SPEED)."""
+        from pymavlink import mavutil
+
+        t = link.t
+        c, s = math.cos(phi_d / 2), math.sin(phi_d / 2)  # roll phi_d, pitch 0, yaw 0
+        link.conn.mav.set_attitude_target_send(
+            (self.clock_ms or 0) & 0xFFFFFFFF, t.sysid, t.compid, ATTITUDE_MASK, [c, s, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0
+        )
+        self.commands["SET_ATTITUDE_TARGET"] += 1
+        last = self.sent_speed.get(link.index)
+        if last is None or abs(v_d - last) >= max(self.cfg.speed_step, 1e-9):
+            self.sent_speed[link.index] = v_d
+            self._command(link, mavutil.mavlink.MAV_CMD_DO_CHANGE_SPEED, [0.0, v_d, -1.0, 0.0, 0.0, 0.0, 0.0])
+
+    def _heartbeats(self) -> None:
+        from pymavlink import mavutil
+
+        now = time.monotonic()
+        if now - self.last_beat < 1.0:
+            return
+        self.last_beat = now
+        m = mavutil.mavlink
+        for link in self.links:
+            with contextlib.suppress(OSError):  # udpin before the vehicle spoke has nowhere to send yet
+                link.conn.mav.heartbeat_send(
+                    m.MAV_TYPE_ONBOARD_CONTROLLER, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE
+                )
+        if self.take_guided:
+            for link in self.flown:
+                t = link.t
+                if link.index not in self.asked_guided and t.mode is not None:
+                    self.asked_guided.add(link.index)
+                    if t.mode != GUIDED:
+                        link.say_once("take", "--take-guided: asking for GUIDED (MAV_CMD_DO_SET_MODE)")
+                        flag = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+                        self._command(link, m.MAV_CMD_DO_SET_MODE, [flag, GUIDED, 0, 0, 0, 0, 0])
+
+    # --- deciding --------------------------------------------------------------------------
+    def _age(self, link: _Link) -> float:
+        """Seconds since ``link``'s last valid state message: wall clock or leader clock, the larger."""
+        t = link.t
+        if t.rx_wall is None:
+            return math.inf
+        return max(time.monotonic() - t.rx_wall, self.now() - t.rx_clock)
+
+    def _state(self, link: _Link) -> torch.Tensor:
+        """``[6]`` (x, y, psi, phi, v, 0) in fwflock's frame, as last received."""
+        t = link.t
+        x, y = self.frame.to_xy(math.radians(t.lat), math.radians(t.lon))
+        psi = (-t.yaw + math.pi) % (2 * math.pi) - math.pi  # ArduPilot's yaw is clockwise from north
+        return torch.tensor([x, y, psi, t.roll, t.airspeed, 0.0])
+
+    def _reckon(self, state: torch.Tensor, age: float) -> torch.Tensor:
+        """``state`` carried forward ``round(age / dt)`` decision steps under eq. (1), roll and airspeed held."""
+        steps = min(round(age / self.sim.dt), MAX_RECKONING)
+        setpoint, eta = state[[3, 4]], torch.zeros(3)
+        for _ in range(steps):  # a peer's few steps: as fwflock.safety.links carries a received state
+            state = self.kinematics.step(state, setpoint, eta)
+        return state
+
+    def _decide(self) -> None:
+        cfg, lead = self.cfg, self.leader
+        if self._age(lead) > cfg.leader_timeout or not lead.t.ready() or self.frame is None:
+            lead.say_once("stale", f"telemetry older than {cfg.leader_timeout:g} s: not commanding any follower")
+            return
+        lead.say_once("stale", "telemetry fresh")
+        leader = self._state(lead)
+        lt = lead.t
+        nav = lt.nav_roll if lt.nav_roll is not None else lt.roll
+        target = lt.airspeed + (lt.aspd_error if lt.aspd_error is not None else 0.0)
+        setpoint = torch.tensor([nav, target])  # (phi_d^l, v_d^l) as flown now; see the module docstring
+        ages = [self._age(link) for link in self.fleet]
+        live = [link.t.ready() and a <= cfg.peer_timeout for link, a in zip(self.fleet, ages, strict=True)]
+        rows = [self._state(link) if ok else torch.zeros(6) for link, ok in zip(self.fleet, live, strict=True)]
+        states = torch.stack([leader, *rows])[:, :5].numpy()
+        self.csv.write(csv_step(self.step, states, torch.tensor(live).numpy()))
+        for slot, link in enumerate(self.fleet):
+            if link.spec.role != "follower":
+                continue
+            shielded = self._decide_one(slot, link, leader, setpoint, rows, ages, live)
+            if shielded is not None:
+                phi_d, v_d, commanded, over = shielded
+                self.decisions.write(
+                    f"{self.step},{self.clock_ms},{slot + 1},{link.t.sysid},{link.t.mode},{int(commanded)},"
+                    f"{phi_d:.6g},{v_d:.6g},{int(over)}\r\n"
+                )
+        self.step += 1
+
+    def _decide_one(self, slot, link, leader, setpoint, rows, ages, live):
+        """One follower's decision from its own view: ``(phi_d, v_d, commanded, shielded)``, or None."""
+        cfg = self.cfg
+        if not link.t.ready() or ages[slot] > cfg.self_timeout:
+            link.say_once("stale", f"own telemetry older than {cfg.self_timeout:g} s: not commanding it")
+            return None
+        link.say_once("stale", "own telemetry fresh")
+        # its view: itself (exactly) first, then every other live follower, dead-reckoned by its age
+        others = [j for j in range(len(self.fleet)) if j != slot and live[j]]
+        own = rows[slot]
+        view = [own] + [self._reckon(rows[j], ages[j]) for j in others]
+        followers = torch.stack(view)[None]  # [1, 1+J, 6]
+        active = torch.ones(1, followers.shape[1], dtype=torch.bool)
+        obs = observe(leader[None], setpoint[None], followers, active)
+        ego = torch.zeros_like(active)
+        ego[0, 0] = True  # only slot 0 decides here; the others are what it sees
+        obs = Observation(obs.s_e, obs.s_o, obs.s_o_mask, ego)
+        acts = decide_each(self.actor, obs, self.high)  # [1, 1+J, 2]
+        over = False
+        if self.guard is not None:
+            n = followers.shape[1]
+            age = torch.zeros(1, n, n - 1)
+            age[0, 0] = torch.tensor([round(min(ages[j], MAX_RECKONING) / self.sim.dt) for j in others])
+            acts, intervened = self.guard(obs, acts, age)
+            over = bool(intervened[0, 0])
+        phi_d, v_d = action_to_setpoint(own, acts[0, 0], self.sim).tolist()  # eqs. (4)-(5)
+        commanded = link.t.mode == GUIDED
+        if commanded:
+            self._fly(link, phi_d, v_d)
+        return phi_d, v_d, commanded, over
+
+    # --- the loop --------------------------------------------------------------------------
+    def run(self, stop: Callable[[], bool] | None = None) -> int:
+        """Fly until every link is silent for ``end_timeout`` (or Ctrl-C, or ``stop()``); 0."""
+        try:
+            while stop is None or not stop():
+                got = False
+                for link in self.links:
+                    for msg in link.poll():
+                        got = True
+                        self._handle(link, msg)
+                if self.next_ms is not None and self.clock_ms is not None and self.clock_ms >= self.next_ms:
+                    self.next_ms += round(self.sim.dt * 1000)
+                    self._decide()
+                lead = self.leader
+                if lead.t.rx_wall is not None and self._age(lead) > self.cfg.leader_timeout:
+                    lead.say_once(
+                        "stale", f"telemetry older than {self.cfg.leader_timeout:g} s: not commanding any follower"
+                    )
+                self._retry()
+                self._heartbeats()
+                last = max([link.t.rx_wall or 0.0 for link in self.links] + [self.started])
+                if time.monotonic() - last > self.cfg.end_timeout:
+                    print(f"follow: every link silent for {self.cfg.end_timeout:g} s: done", flush=True)
+                    break
+                if not got:
+                    time.sleep(0.002)
+        except KeyboardInterrupt:
+            print("follow: interrupted: done", flush=True)
+        finally:
+            self.close()
+        self.summary()
+        return 0
+
+    def summary(self) -> None:
+        bad = sum((link.t.bad for link in self.links), Counter())
+        rejected = sum(link.rejected for link in self.links)
+        print(
+            f"follow: {self.step} decisions, {self.commands['SET_ATTITUDE_TARGET']} roll commands, "
+            f"{sum(self.acked.values())} commands acknowledged; {sum(bad.values())} impossible values ignored"
+            + (f" ({', '.join(f'{k} {v}' for k, v in sorted(bad.items()))})" if bad else "")
+            + f"; {rejected} frames rejected (unsigned, badly signed or corrupt); files in {self.out}",
+            flush=True,
+        )
+
+    def close(self) -> None:
+        for f in (getattr(self, "csv", None), getattr(self, "decisions", None), self.tlog):
+            if f is not None and not f.closed:
+                f.close()
+        for link in self.links:
+            link.close()
+
+
+def specs_from_args(self_conn: str, leader: str, peers: list[str]) -> list[VehicleSpec]:
+    """The vehicles of ``--self``/``--leader``/``--peer``."""
+    return [
+        VehicleSpec(leader, "leader", name="leader"),
+        VehicleSpec(self_conn, "follower", name="self"),
+        *(VehicleSpec(p, "peer", name=f"peer {k + 1}") for k, p in enumerate(peers)),
+    ]
+
+
+__all__ = [
+    "ATTITUDE_MASK",
+    "GUIDED",
+    "Companion",
+    "FollowConfig",
+    "VehicleSpec",
+    "read_key",
+    "read_swarm",
+    "specs_from_args",
+]

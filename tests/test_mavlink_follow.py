@@ -1,0 +1,307 @@
+"""``fwflock follow``: the companion against tiny scripted MAVLink vehicles (pymavlink, UDP on loopback).
+
+Each fake vehicle listens on an ephemeral port (the companion connects with ``udpout:`` and speaks
+first, as with ``fwflock sitl``), streams HEARTBEAT, GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD and
+NAV_CONTROLLER_OUTPUT from a scripted state with its clock running ``SPEEDUP`` times real time,
+answers COMMAND_LONG with COMMAND_ACK and records what it receives.
+"""
+
+import math
+import os
+import socket
+import threading
+import time
+
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+mavutil = pytest.importorskip("pymavlink.mavutil")
+
+from fwflock.config import SimConfig  # noqa: E402
+from fwflock.eval.follower import follower_actor  # noqa: E402
+from fwflock.mavlink.companion import ATTITUDE_MASK, GUIDED, Companion, FollowConfig, VehicleSpec  # noqa: E402
+
+M = mavutil.mavlink
+SPEEDUP = 5.0  # vehicle seconds per wall second: a decision every 0.2 s
+LAT0, LON0 = 47.0, 8.0
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class FakeVehicle:
+    """A scripted vehicle: position ``north``, ``east`` [m] from (LAT0, LON0), heading north, ``mode``."""
+
+    def __init__(self, sysid, north=0.0, east=0.0, mode=GUIDED, mav_type=M.MAV_TYPE_FIXED_WING, key=None):
+        self.port = free_port()
+        self.conn = mavutil.mavlink_connection(
+            f"udpin:127.0.0.1:{self.port}", source_system=sysid, source_component=1, dialect="ardupilotmega"
+        )
+        if key is not None:
+            self.conn.setup_signing(key, sign_outgoing=True)
+        self.sysid, self.north, self.east, self.mode, self.mav_type = sysid, north, east, mode, mav_type
+        self.silent = False
+        self.heard = False
+        self.corrupt = False  # every other GLOBAL_POSITION_INT with INT32_MAX latitude, ATTITUDE with NaN roll
+        self.received: list = []
+        self.lock = threading.Lock()
+        self.stop = threading.Event()
+        self.t0 = time.monotonic()
+        self.thread = threading.Thread(target=self._loop, daemon=True)
+        self.thread.start()
+
+    @property
+    def conn_string(self) -> str:
+        return f"udpout:127.0.0.1:{self.port}"
+
+    def got(self, kind: str) -> list:
+        with self.lock:
+            return [m for m in self.received if m.get_type() == kind]
+
+    def _send_state(self, k: int) -> None:
+        mav = self.conn.mav
+        boot = int((time.monotonic() - self.t0) * SPEEDUP * 1000)
+        lat = LAT0 + self.north / 111_195.0
+        lon = LON0 + self.east / (111_195.0 * math.cos(math.radians(LAT0)))
+        bad = self.corrupt and k % 2 == 0
+        mav.global_position_int_send(
+            boot, 2**31 - 1 if bad else int(lat * 1e7), int(lon * 1e7), 100_000, 100_000, 1500, 0, 0, 0
+        )
+        mav.attitude_send(boot, math.nan if bad else 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        mav.vfr_hud_send(15.0, 15.0, 0, 50, 100.0, 0.0)
+        mav.nav_controller_output_send(0.0, 0.0, 0, 0, 0, 0.0, 0.0, 0.0)
+
+    def _loop(self) -> None:
+        k = 0
+        while not self.stop.is_set():
+            while (msg := self.conn.recv_msg()) is not None:
+                if msg.get_type() == "BAD_DATA":
+                    continue
+                with self.lock:
+                    self.received.append(msg)
+                self.heard = True
+                if msg.get_type() == "COMMAND_LONG":
+                    self.conn.mav.command_ack_send(msg.command, M.MAV_RESULT_ACCEPTED)
+            if not self.silent and self.heard:  # udpin: it can answer once the companion spoke
+                if k % 10 == 0:
+                    self.conn.mav.heartbeat_send(self.mav_type, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 1, self.mode, 4)
+                self._send_state(k)
+            k += 1
+            time.sleep(0.02)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(2)
+        self.conn.close()
+
+
+@pytest.fixture
+def squad():
+    made = []
+
+    def make(*args, **kwargs):
+        v = FakeVehicle(*args, **kwargs)
+        made.append(v)
+        return v
+
+    yield make
+    for v in made:
+        v.close()
+
+
+def start(tmp_path, leader, follower, key=None, **cfg):
+    """A companion flying ``follower`` behind ``leader`` with the rule controller, in a thread."""
+    actor, sim, _, _ = follower_actor("rule")
+    specs = [VehicleSpec(leader.conn_string, "leader", name="leader"), VehicleSpec(follower.conn_string, "follower")]
+    cfg = FollowConfig(**{"leader_timeout": 0.5, "self_timeout": 0.5, "end_timeout": 1.0, **cfg})
+    comp = Companion(specs, actor, sim, tmp_path / "out", cfg=cfg, key=key)
+    done = threading.Event()
+    thread = threading.Thread(target=lambda: (comp.run(stop=done.is_set), None), daemon=True)
+    thread.start()
+    return comp, done, thread
+
+
+def wait(cond, timeout=4.0) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def roll_of(msg) -> float:
+    w, x, y, z = msg.q
+    return math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+
+
+def test_commands_a_guided_follower_towards_the_leader(tmp_path, squad):
+    leader = squad(1)
+    follower = squad(2, north=-20.0, east=-150.0)  # the leader is ahead on its right
+    comp, done, thread = start(tmp_path, leader, follower)
+    try:
+        assert wait(lambda: len(follower.got("SET_ATTITUDE_TARGET")) >= 3 and comp.acked[M.MAV_CMD_DO_CHANGE_SPEED])
+    finally:
+        done.set()
+        thread.join(3)
+    targets = follower.got("SET_ATTITUDE_TARGET")
+    assert all(m.type_mask == ATTITUDE_MASK and m.target_system == 2 for m in targets)
+    assert roll_of(targets[-1]) > 0  # roll right, towards the leader (MAVLink roll: right wing down > 0)
+    speeds = follower.got("COMMAND_LONG")
+    assert speeds[0].command == M.MAV_CMD_DO_CHANGE_SPEED and speeds[0].param1 == 0
+    sim = SimConfig()
+    assert sim.v_min <= speeds[0].param2 <= sim.v_max
+    # nothing that arms, takes off, lands or changes mode
+    assert all(m.command == M.MAV_CMD_DO_CHANGE_SPEED for m in speeds)
+    assert not follower.got("SET_MODE")
+    out = tmp_path / "out"
+    rows = (out / "trajectory.csv").read_text().splitlines()
+    assert rows[0] == "step,uav,role,active,x,y,psi,phi,v" and len(rows) >= 1 + 2 * 3
+    assert rows[2].startswith("0,1,follower,1,")
+    decisions = (out / "decisions.csv").read_text().splitlines()
+    assert len(decisions) >= 3 and decisions[1].split(",")[5] == "1"
+    log = mavutil.mavlink_connection(str(out / "follow.tlog"), dialect="ardupilotmega")
+    kinds = set()
+    while (m := log.recv_match()) is not None:
+        kinds.add(m.get_type())
+    assert {"SET_ATTITUDE_TARGET", "GLOBAL_POSITION_INT", "COMMAND_ACK", "HEARTBEAT"} <= kinds
+
+
+def test_never_commands_outside_guided_and_resumes(tmp_path, squad, capsys):
+    leader = squad(1)
+    follower = squad(2, north=-20.0, east=-60.0, mode=12)  # LOITER
+    comp, done, thread = start(tmp_path, leader, follower)
+    try:
+        assert wait(lambda: comp.step >= 4)
+        assert not follower.got("SET_ATTITUDE_TARGET") and not follower.got("COMMAND_LONG")
+        follower.mode = GUIDED
+        assert wait(lambda: len(follower.got("SET_ATTITUDE_TARGET")) >= 2)
+    finally:
+        done.set()
+        thread.join(3)
+    said = capsys.readouterr().out
+    assert "mode 12: not GUIDED, not commanding" in said and "mode 15: GUIDED, commanding" in said
+
+
+def test_stops_commanding_when_the_leader_goes_stale(tmp_path, squad, capsys):
+    leader = squad(1)
+    follower = squad(2, north=-20.0, east=-60.0)
+    comp, done, thread = start(tmp_path, leader, follower)
+    try:
+        assert wait(lambda: len(follower.got("SET_ATTITUDE_TARGET")) >= 2)
+        leader.silent = True
+        assert wait(lambda: "not commanding any follower" in comp.leader.said.get("stale", ""), 3)
+        n = len(follower.got("SET_ATTITUDE_TARGET"))
+        time.sleep(0.6)  # three decision steps of the follower's clock
+        assert len(follower.got("SET_ATTITUDE_TARGET")) == n
+    finally:
+        done.set()
+        thread.join(3)
+    assert "leader: telemetry older than 0.5 s: not commanding any follower" in capsys.readouterr().out
+
+
+def test_impossible_values_are_counted_not_used(tmp_path, squad):
+    leader = squad(1)
+    follower = squad(2, north=-20.0, east=-60.0)
+    leader.corrupt = follower.corrupt = True
+    comp, done, thread = start(tmp_path, leader, follower)
+    try:
+        assert wait(lambda: comp.step >= 3 and comp.leader.t.bad["GLOBAL_POSITION_INT"] >= 2)
+    finally:
+        done.set()
+        thread.join(3)
+    assert comp.links[1].t.bad["ATTITUDE"] >= 2
+    assert abs(comp.frame.lat0 - math.radians(LAT0)) < 1e-6  # the origin from a valid fix
+    text = (tmp_path / "out" / "trajectory.csv").read_text()
+    assert "nan" not in text.lower() and "inf" not in text.lower()
+    assert all(math.isfinite(roll_of(m)) for m in follower.got("SET_ATTITUDE_TARGET"))
+
+
+def test_signing_drops_unsigned_vehicles_and_signs_its_commands(tmp_path, squad):
+    key = bytes(range(32))
+    leader = squad(1, key=key)
+    follower = squad(2, north=-20.0, east=-60.0, key=key)
+    stranger = squad(3, north=-20.0, east=60.0)  # unsigned: must be ignored
+    actor, sim, _, _ = follower_actor("rule")
+    specs = [
+        VehicleSpec(leader.conn_string, "leader"),
+        VehicleSpec(follower.conn_string, "follower"),
+        VehicleSpec(stranger.conn_string, "follower", name="stranger"),
+    ]
+    comp = Companion(specs, actor, sim, tmp_path / "out", cfg=FollowConfig(end_timeout=1.0), key=key)
+    done = threading.Event()
+    thread = threading.Thread(target=lambda: comp.run(stop=done.is_set), daemon=True)
+    thread.start()
+    try:
+        # the signed follower accepts only signed frames: its commands prove the signature
+        assert wait(lambda: len(follower.got("SET_ATTITUDE_TARGET")) >= 2)
+        assert wait(lambda: comp.links[2].rejected >= 10)
+    finally:
+        done.set()
+        thread.join(3)
+    assert comp.links[2].t.sysid is None and not stranger.got("SET_ATTITUDE_TARGET")
+    assert all(m._signed for m in follower.got("SET_ATTITUDE_TARGET"))
+
+
+def _main(argv, capsys):
+    from fwflock.cli import main
+
+    code = main(argv)
+    return code, capsys.readouterr().err.strip().splitlines()
+
+
+def test_refuses_a_vehicle_that_is_not_fixed_wing(tmp_path, squad, capsys):
+    leader = squad(1)
+    quad = squad(2, mav_type=M.MAV_TYPE_QUADROTOR)
+    argv = ["follow", "--self", quad.conn_string, "--leader", leader.conn_string, "--checkpoint", "rule"]
+    code, err = _main([*argv, "--end-timeout", "3", "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and len(err) == 1 and "not MAV_TYPE_FIXED_WING" in err[0] and "self" in err[0]
+
+
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
+    out = ["--checkpoint", "rule", "--out", str(tmp_path / "o")]
+    peer = f"udpout:127.0.0.1:{free_port()}"
+    bad_key = tmp_path / "key"
+    bad_key.write_bytes(b"short")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", 0))
+        busy = f"udpin:127.0.0.1:{taken.getsockname()[1]}"
+        cases = [
+            (["--self", busy, "--leader", peer], "cannot open"),
+            (["--self", "nonsense:1:2:3", "--leader", peer], "cannot open"),
+            (["--self", peer, "--leader", peer, "--signing-key", str(bad_key)], "exactly 32 bytes"),
+            (["--self", peer], "--leader"),
+            (["--self", peer, "--leader", peer, "--leader-timeout", "0"], "--leader-timeout"),
+            (["--swarm", str(tmp_path / "none.toml")], "cannot read"),
+        ]
+        for args, what in cases:
+            code, err = _main(["follow", *args, *out], capsys)
+            assert code == 2 and len(err) == 1 and what in err[0], (args, err)
+
+
+def test_reads_the_swarm_file_of_fwflock_sitl(tmp_path):
+    from fwflock.mavlink.companion import read_swarm
+
+    path = tmp_path / "swarm.toml"
+    path.write_text(
+        'signing_key = "/k"\norigin_lat = 47.0\n\n[[vehicle]]\nsysid = 1\nrole = "leader"\n'
+        'companion = "udpout:127.0.0.1:14560"\ngcs = "udpout:127.0.0.1:14561"\n\n'
+        '[[vehicle]]\nsysid = 2\nrole = "follower"\ncompanion = "udpout:127.0.0.1:14562"\n'
+    )
+    specs, key = read_swarm(path)
+    assert key == "/k" and [(s.sysid, s.role, s.conn) for s in specs] == [
+        (1, "leader", "udpout:127.0.0.1:14560"),
+        (2, "follower", "udpout:127.0.0.1:14562"),
+    ]
+
+
+def test_a_signing_key_is_32_bytes_or_64_hex_digits(tmp_path):
+    from fwflock.mavlink.companion import read_key
+
+    raw, hexed = tmp_path / "raw", tmp_path / "hex"
+    raw.write_bytes(bytes(range(32)))
+    hexed.write_text(bytes(range(32)).hex() + "\n")
+    assert read_key(raw) == read_key(hexed) == bytes(range(32))
