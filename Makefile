@@ -14,7 +14,7 @@ $(BIN)/python:
 
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet "$(TORCH_PIN)"
-	$(BIN)/python -m pip install --quiet -e ".[dev,ray,onnx,highfi,gcs]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,ray,onnx,highfi,gcs,mavlink]"
 	touch $(STAMP)
 
 install: $(STAMP)

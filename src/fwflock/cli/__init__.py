@@ -7,10 +7,10 @@ import sys
 from pathlib import Path
 from typing import NoReturn
 
-from fwflock.cli import evaluate, fly, gcs, highfi, policy, reproduce, sitl, train
+from fwflock.cli import evaluate, fly, follow, gcs, highfi, policy, reproduce, sitl, train
 from fwflock.config import ConfigError
 
-OUT_FOLDERS = ("fly", "squad", "highfi", "highfi-check", "highfi-fit", "robustness", "sitl")
+OUT_FOLDERS = ("fly", "squad", "highfi", "highfi-check", "highfi-fit", "robustness", "follow", "sitl")
 
 
 OUT_FILES = ("export",)
@@ -45,6 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_robustness(sub)
     sitl.add_sitl(sub)
     gcs.add_gcs(sub)
+    follow.add_follow(sub)
     train.add_nets(sub)
     return p
 
