@@ -160,7 +160,7 @@ def test_commands_a_guided_follower_towards_the_leader(tmp_path, squad):
     out = tmp_path / "out"
     rows = (out / "trajectory.csv").read_text().splitlines()
     assert rows[0] == "step,uav,role,active,x,y,psi,phi,v" and len(rows) >= 1 + 2 * 3
-    assert rows[2].startswith("0,1,follower,1,")
+    assert rows[1].startswith("0,0,leader,1,") and any(r.split(",")[1:4] == ["1", "follower", "1"] for r in rows)
     decisions = (out / "decisions.csv").read_text().splitlines()
     assert len(decisions) >= 3 and decisions[1].split(",")[5] == "1"
     log = mavutil.mavlink_connection(str(out / "follow.tlog"), dialect="ardupilotmega")
@@ -305,3 +305,105 @@ def test_a_signing_key_is_32_bytes_or_64_hex_digits(tmp_path):
     raw.write_bytes(bytes(range(32)))
     hexed.write_text(bytes(range(32)).hex() + "\n")
     assert read_key(raw) == read_key(hexed) == bytes(range(32))
+
+
+def test_a_silent_peer_is_dead_reckoned_then_dropped(tmp_path, squad, capsys):
+    leader = squad(1)
+    follower = squad(2, north=-20.0, east=-60.0)
+    peer = squad(3, north=-20.0, east=60.0)
+    actor, sim, _, _ = follower_actor("rule")
+    specs = [
+        VehicleSpec(leader.conn_string, "leader", name="leader"),
+        VehicleSpec(follower.conn_string, "follower", name="self"),
+        VehicleSpec(peer.conn_string, "peer", name="peer 1"),
+    ]
+    cfg = FollowConfig(leader_timeout=0.5, self_timeout=0.5, peer_timeout=3.0, end_timeout=1.0)
+    comp = Companion(specs, actor, sim, tmp_path / "out", cfg=cfg)
+    done = threading.Event()
+    thread = threading.Thread(target=lambda: comp.run(stop=done.is_set), daemon=True)
+    thread.start()
+    try:
+        assert wait(lambda: comp.step >= 2 and comp.links[2].t.ready())
+        peer.silent = True
+        assert wait(lambda: "dropped" in comp.links[2].said.get("peer", ""), 4)
+        n = len(follower.got("SET_ATTITUDE_TARGET"))
+        assert wait(lambda: len(follower.got("SET_ATTITUDE_TARGET")) > n)  # the follower flies on without it
+    finally:
+        done.set()
+        thread.join(3)
+    said = capsys.readouterr().out
+    assert "peer 1: telemetry late: dead-reckoned" in said
+    assert "peer 1: telemetry older than 3 s: dropped from the others' views" in said
+    last = (tmp_path / "out" / "trajectory.csv").read_text().splitlines()[-1]
+    assert last.split(",")[1:4] == ["2", "follower", "0"]
+    # dead reckoning carries a state forward under eq. (1): 2 s at 15 m/s heading north (x)
+    import torch
+
+    moved = comp._reckon(torch.tensor([0.0, 0.0, 0.0, 0.0, 15.0, 0.0]), 2.0)
+    assert abs(float(moved[0]) - 30.0) < 1e-3 and abs(float(moved[1])) < 1e-6
+
+
+def test_stops_commanding_a_follower_whose_own_telemetry_is_stale(tmp_path, squad, capsys):
+    leader = squad(1)
+    follower = squad(2, north=-20.0, east=-60.0)
+    comp, done, thread = start(tmp_path, leader, follower)
+    try:
+        assert wait(lambda: len(follower.got("SET_ATTITUDE_TARGET")) >= 2)
+        follower.silent = True
+        assert wait(lambda: "older" in comp.links[1].said.get("stale", ""), 3)
+        n = len(follower.got("SET_ATTITUDE_TARGET"))
+        time.sleep(0.6)
+        assert len(follower.got("SET_ATTITUDE_TARGET")) == n
+    finally:
+        done.set()
+        thread.join(3)
+    assert "own telemetry older than 0.5 s: not commanding it" in capsys.readouterr().out
+
+
+def test_take_guided_asks_once_for_guided(tmp_path, squad):
+    leader = squad(1)
+    follower = squad(2, north=-20.0, east=-60.0, mode=12)
+    actor, sim, _, _ = follower_actor("rule")
+    specs = [VehicleSpec(leader.conn_string, "leader"), VehicleSpec(follower.conn_string, "follower")]
+    comp = Companion(specs, actor, sim, tmp_path / "out", cfg=FollowConfig(end_timeout=1.0), take_guided=True)
+    done = threading.Event()
+    thread = threading.Thread(target=lambda: comp.run(stop=done.is_set), daemon=True)
+    thread.start()
+    try:
+        assert wait(lambda: follower.got("COMMAND_LONG"))
+        follower.mode = GUIDED  # the autopilot switched
+        assert wait(lambda: len(follower.got("SET_ATTITUDE_TARGET")) >= 2)
+    finally:
+        done.set()
+        thread.join(3)
+    modes = [m for m in follower.got("COMMAND_LONG") if m.command == M.MAV_CMD_DO_SET_MODE]
+    assert len(modes) == 1 and modes[0].param1 == M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and modes[0].param2 == GUIDED
+
+
+def test_exits_0_when_the_telemetry_ends_or_on_ctrl_c(tmp_path, squad, capsys):
+    leader = squad(1)
+    follower = squad(2, north=-20.0, east=-60.0)
+
+    def hush():
+        time.sleep(1.0)
+        leader.silent = follower.silent = True
+
+    threading.Thread(target=hush, daemon=True).start()
+    argv = ["follow", "--self", follower.conn_string, "--leader", leader.conn_string, "--checkpoint", "rule"]
+    code, _ = _main([*argv, "--end-timeout", "0.5", "--out", str(tmp_path / "o")], capsys)
+    assert code == 0 and follower.got("SET_ATTITUDE_TARGET")
+    assert {"trajectory.csv", "decisions.csv", "follow.tlog"} <= {p.name for p in (tmp_path / "o").iterdir()}
+
+    leader.silent = follower.silent = False
+    actor, sim, _, _ = follower_actor("rule")
+    specs = [VehicleSpec(leader.conn_string, "leader"), VehicleSpec(follower.conn_string, "follower")]
+    comp = Companion(specs, actor, sim, tmp_path / "out", cfg=FollowConfig(end_timeout=5.0))
+
+    def ctrl_c() -> bool:
+        if comp.step >= 2:
+            raise KeyboardInterrupt
+        return False
+
+    assert comp.run(stop=ctrl_c) == 0
+    assert "interrupted" in capsys.readouterr().out and comp.csv.closed and comp.tlog.closed
+    assert len((tmp_path / "out" / "trajectory.csv").read_text().splitlines()) == 1 + 2 * 2

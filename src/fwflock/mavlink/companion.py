@@ -382,7 +382,7 @@ class Companion:
                 self.frame = LocalFrame(t.lat, t.lon)  # the origin at the leader's first fix
             self._tick(link, msg.time_boot_ms)
         elif kind == "ATTITUDE":
-            if not (_finite(msg.roll, msg.yaw) and abs(msg.roll) <= math.pi / 2 and abs(msg.yaw) <= 2 * math.pi):
+            if not (_finite(msg.roll, msg.yaw) and abs(msg.roll) <= math.pi and abs(msg.yaw) <= 2 * math.pi):
                 t.bad[kind] += 1
                 return
             t.roll, t.yaw = float(msg.roll), float(msg.yaw)
@@ -524,6 +524,15 @@ class Companion:
         ages = [self._age(link) for link in self.fleet]
         live = [link.t.ready() and a <= cfg.peer_timeout for link, a in zip(self.fleet, ages, strict=True)]
         rows = [self._state(link) if ok else torch.zeros(6) for link, ok in zip(self.fleet, live, strict=True)]
+        for link, a, ok in zip(self.fleet, ages, live, strict=True):
+            if link.t.rx_wall is None:
+                continue
+            if not ok:
+                link.say_once("peer", f"telemetry older than {cfg.peer_timeout:g} s: dropped from the others' views")
+            elif a > 1.5 * self.sim.dt:
+                link.say_once("peer", "telemetry late: dead-reckoned in the others' views")
+            elif "peer" in link.said:
+                link.say_once("peer", "telemetry fresh again")
         states = torch.stack([leader, *rows])[:, :5].numpy()
         self.csv.write(csv_step(self.step, states, torch.tensor(live).numpy()))
         for slot, link in enumerate(self.fleet):
@@ -579,14 +588,14 @@ class Companion:
                     for msg in link.poll():
                         got = True
                         self._handle(link, msg)
-                if self.next_ms is not None and self.clock_ms is not None and self.clock_ms >= self.next_ms:
-                    self.next_ms += round(self.sim.dt * 1000)
-                    self._decide()
                 lead = self.leader
                 if lead.t.rx_wall is not None and self._age(lead) > self.cfg.leader_timeout:
                     lead.say_once(
                         "stale", f"telemetry older than {self.cfg.leader_timeout:g} s: not commanding any follower"
                     )
+                if self.next_ms is not None and self.clock_ms is not None and self.clock_ms >= self.next_ms:
+                    self.next_ms += round(self.sim.dt * 1000)
+                    self._decide()
                 self._retry()
                 self._heartbeats()
                 last = max([link.t.rx_wall or 0.0 for link in self.links] + [self.started])
