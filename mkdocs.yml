@@ -65,6 +65,7 @@ nav:
           - The X8's autopilot and fit: research/jsbsim-autopilot.md
           - Every shipped policy: research/jsbsim-transfer.md
           - Randomized dynamics: research/dynamics-randomization.md
+          - In strong wind: research/jsbsim-wind.md
       - Shield and links:
           - On perfect links: research/shield-perfect-links.md
           - The 50-flock grid: research/links-grid.md
