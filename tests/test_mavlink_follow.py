@@ -144,6 +144,8 @@ def test_commands_a_guided_follower_towards_the_leader(tmp_path, squad):
     comp, done, thread = start(tmp_path, leader, follower)
     try:
         assert wait(lambda: len(follower.got("SET_ATTITUDE_TARGET")) >= 3 and comp.acked[M.MAV_CMD_DO_CHANGE_SPEED])
+        # 1 Hz: the second one knows its system id
+        assert wait(lambda: min(len(leader.got("HEARTBEAT")), len(follower.got("HEARTBEAT"))) >= 2)
     finally:
         done.set()
         thread.join(3)
@@ -157,6 +159,11 @@ def test_commands_a_guided_follower_towards_the_leader(tmp_path, squad):
     # nothing that arms, takes off, lands or changes mode
     assert all(m.command == M.MAV_CMD_DO_CHANGE_SPEED for m in speeds)
     assert not follower.got("SET_MODE")
+    # a companion shares its vehicle's system id, with the onboard computer's component id, on every link
+    beats = follower.got("HEARTBEAT")[-1], leader.got("HEARTBEAT")[-1]
+    assert [(m.get_srcSystem(), m.get_srcComponent(), m.type) for m in beats] == [
+        (2, 191, M.MAV_TYPE_ONBOARD_CONTROLLER)
+    ] * 2
     out = tmp_path / "out"
     rows = (out / "trajectory.csv").read_text().splitlines()
     assert rows[0] == "step,uav,role,active,x,y,psi,phi,v" and len(rows) >= 1 + 2 * 3

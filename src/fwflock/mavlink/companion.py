@@ -223,7 +223,7 @@ class _Link:
         try:
             self.conn = mavutil.mavlink_connection(
                 spec.conn,
-                source_system=spec.sysid or 255,
+                source_system=(spec.sysid if spec.role == "follower" else None) or 255,
                 source_component=COMPANION_COMPONENT,
                 dialect="ardupilotmega",
                 autoreconnect=False,
@@ -350,7 +350,8 @@ class Companion:
                 return
             if t.sysid is None:
                 t.sysid = src
-                link.mav.srcSystem = src  # the companion shares its vehicle's system id
+            if link.spec.role == "follower":
+                link.mav.srcSystem = t.sysid  # the companion shares its vehicle's system id
             if src != t.sysid:
                 return
             t.compid = comp
@@ -472,7 +473,10 @@ class Companion:
             return
         self.last_beat = now
         m = mavutil.mavlink
+        own = next((f.t.sysid for f in self.flown if f.t.sysid is not None), None)
         for link in self.links:
+            if link.spec.role != "follower" and own is not None:
+                link.mav.srcSystem = own  # to the leader and peers it speaks as (the first) own vehicle's companion
             with contextlib.suppress(OSError):  # udpin before the vehicle spoke has nowhere to send yet
                 link.conn.mav.heartbeat_send(
                     m.MAV_TYPE_ONBOARD_CONTROLLER, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE
