@@ -44,6 +44,7 @@ class FakeVehicle:
             self.conn.setup_signing(key, sign_outgoing=True)
         self.sysid, self.north, self.east, self.mode, self.mav_type = sysid, north, east, mode, mav_type
         self.silent = False
+        self.nav_roll, self.aspd_error = 0.0, 0.0  # deg; cm/s, as ArduPlane sends it
         self.heard = False
         self.corrupt = False  # every other GLOBAL_POSITION_INT with INT32_MAX latitude, ATTITUDE with NaN roll
         self.received: list = []
@@ -72,7 +73,7 @@ class FakeVehicle:
         )
         mav.attitude_send(boot, math.nan if bad else 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         mav.vfr_hud_send(15.0, 15.0, 0, 50, 100.0, 0.0)
-        mav.nav_controller_output_send(0.0, 0.0, 0, 0, 0, 0.0, 0.0, 0.0)
+        mav.nav_controller_output_send(self.nav_roll, 0.0, 0, 0, 0, 0.0, self.aspd_error, 0.0)
 
     def _loop(self) -> None:
         k = 0
@@ -140,6 +141,7 @@ def roll_of(msg) -> float:
 
 def test_commands_a_guided_follower_towards_the_leader(tmp_path, squad):
     leader = squad(1)
+    leader.nav_roll, leader.aspd_error = 10.0, 200.0  # rolling to 10 deg, 2 m/s below its target
     follower = squad(2, north=-20.0, east=-150.0)  # the leader is ahead on its right
     comp, done, thread = start(tmp_path, leader, follower)
     try:
@@ -170,6 +172,8 @@ def test_commands_a_guided_follower_towards_the_leader(tmp_path, squad):
     assert rows[1].startswith("0,0,leader,1,") and any(r.split(",")[1:4] == ["1", "follower", "1"] for r in rows)
     decisions = (out / "decisions.csv").read_text().splitlines()
     assert len(decisions) >= 3 and decisions[1].split(",")[5] == "1"
+    assert comp.leader_setpoint == pytest.approx((math.radians(10.0), 17.0))  # (phi_d^l, v_d^l) shown
+    assert [float(v) for v in decisions[-1].split(",")[-2:]] == pytest.approx([math.radians(10.0), 17.0], rel=1e-5)
     log = mavutil.mavlink_connection(str(out / "follow.tlog"), dialect="ardupilotmega")
     kinds = set()
     while (m := log.recv_match()) is not None:

@@ -30,6 +30,7 @@ def _cmd_follow(args: argparse.Namespace) -> int:
         peer_timeout=args.peer_timeout,
         self_timeout=args.self_timeout,
         end_timeout=args.end_timeout,
+        aspd_error_scale=args.aspd_error_scale,
     )
     key = read_key(args.signing_key) if args.signing_key else None
     shield = shield_config(args)
@@ -74,6 +75,11 @@ def add_follow(sub: argparse._SubParsersAction) -> None:
         "--self-timeout", type=float, default=d.self_timeout, help="stale own vehicle: stop commanding it [s]"
     )
     p.add_argument("--end-timeout", type=float, default=d.end_timeout, help="every link silent this long: exit 0 [s]")
+    p.add_argument(
+        "--aspd-error-scale", type=float, default=d.aspd_error_scale,
+        help="m/s per unit of NAV_CONTROLLER_OUTPUT.aspd_error: 0.01 for ArduPlane (it sends cm/s), "
+        "1 for a vehicle that sends m/s as the message definition says",
+    )  # fmt: skip
     p.add_argument("--out", required=True, help="folder for trajectory.csv, decisions.csv and follow.tlog")
     add_shield(p)
     add_force(p)

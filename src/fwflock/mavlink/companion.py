@@ -35,8 +35,10 @@ COMMAND_LONG           MAV_CMD_DO_SET_MODE GUIDED, with ``--take-guided``   once
 Leader setpoints. The policy was trained with ``SimConfig.leader_setpoint_obs = "coming"``: s_6^e
 and s_9^e are the setpoints the leader flies over the coming step. Over MAVLink the follower sees
 the leader's NAV_CONTROLLER_OUTPUT.nav_roll, the roll its controller flies to *now*, and the
-airspeed target VFR_HUD.airspeed + NAV_CONTROLLER_OUTPUT.aspd_error (ArduPlane sends aspd_error as
-target minus measured airspeed, m/s). For a leader holding a setpoint that is the coming one; a
+airspeed target VFR_HUD.airspeed + NAV_CONTROLLER_OUTPUT.aspd_error. ArduPlane sends aspd_error as
+``plane.airspeed_error * 100`` (target minus measured airspeed in cm/s, though the message says m/s;
+"incorrect units; see PR#7933" in ``GCS_MAVLINK_Plane::send_nav_controller_output``), so it is read
+with ``FollowConfig.aspd_error_scale`` = 0.01 m/s per unit. For a leader holding a setpoint that is the coming one; a
 step change reaches the followers only after the leader's controller took it, up to one telemetry
 period later, so a change is seen as in the ``"flown"`` convention. Until the leader's first
 NAV_CONTROLLER_OUTPUT its current roll and airspeed stand in.
@@ -105,6 +107,9 @@ class FollowConfig:
     """Sends of one command before giving up on its COMMAND_ACK."""
     speed_step: float = 0.1
     """A new airspeed setpoint closer than this to the last one sent is not sent [m/s]."""
+    aspd_error_scale: float = 0.01
+    """m/s per unit of NAV_CONTROLLER_OUTPUT.aspd_error: ArduPlane sends cm/s (see the module docstring);
+    1.0 for a vehicle that sends m/s as the message definition says."""
 
     def __post_init__(self) -> None:
         for name in ("leader_timeout", "peer_timeout", "self_timeout", "end_timeout", "ack_timeout"):
@@ -116,6 +121,8 @@ class FollowConfig:
             raise ConfigError(f"FollowConfig.ack_tries must be >= 1 (got {self.ack_tries})")
         if not self.speed_step >= 0:
             raise ConfigError(f"FollowConfig.speed_step must be >= 0 m/s (got {self.speed_step})")
+        if not (math.isfinite(self.aspd_error_scale) and self.aspd_error_scale > 0):
+            raise ConfigError(f"FollowConfig.aspd_error_scale must be > 0 (got {self.aspd_error_scale})")
 
 
 @dataclass(frozen=True)
@@ -144,7 +151,7 @@ class Telemetry:
     yaw: float | None = None
     airspeed: float | None = None
     nav_roll: float | None = None
-    aspd_error: float | None = None
+    aspd_error: float | None = None  # [m/s]
     rx_wall: float | None = None  # wall time of the last valid state message
     rx_clock: float | None = None  # leader clock [s] at that message
     bad: Counter = field(default_factory=Counter)
@@ -323,6 +330,7 @@ class Companion:
         self.clock_ms: int | None = None  # the leader's latest time_boot_ms
         self.next_ms: int | None = None
         self.step = 0
+        self.leader_setpoint: tuple[float, float] | None = None  # (phi_d^l [rad], v_d^l [m/s]) last shown
         self.sent_speed: dict[int, float] = {}
         self.pending: dict[tuple[int, int], list] = {}  # (link, command) -> [params, sent at, tries]
         self.acked: Counter = Counter()
@@ -333,7 +341,9 @@ class Companion:
         self.csv = open(self.out / "trajectory.csv", "w", newline="")  # noqa: SIM115
         self.csv.write(CSV_HEADER)
         self.decisions = open(self.out / "decisions.csv", "w", newline="")  # noqa: SIM115
-        self.decisions.write("step,time_boot_ms,uav,sysid,mode,commanded,phi_d,v_d,shielded\r\n")
+        self.decisions.write(
+            "step,time_boot_ms,uav,sysid,mode,commanded,phi_d,v_d,shielded,leader_phi_d,leader_v_d\r\n"
+        )
 
     def now(self) -> float:
         """The leader clock [s] (0 before its first timestamped message)."""
@@ -395,10 +405,11 @@ class Companion:
             t.airspeed = float(msg.airspeed)
             self._tick(link, None)
         elif kind == "NAV_CONTROLLER_OUTPUT":
-            if not (_finite(msg.nav_roll, msg.aspd_error) and abs(msg.nav_roll) <= 90 and abs(msg.aspd_error) < 100):
+            ok = _finite(msg.nav_roll, msg.aspd_error) and abs(msg.nav_roll) <= 90
+            if not (ok and abs(msg.aspd_error * self.cfg.aspd_error_scale) < 100):  # [m/s]
                 t.bad[kind] += 1
                 return
-            t.nav_roll, t.aspd_error = math.radians(msg.nav_roll), float(msg.aspd_error)
+            t.nav_roll, t.aspd_error = math.radians(msg.nav_roll), float(msg.aspd_error) * self.cfg.aspd_error_scale
 
     def _tick(self, link: _Link, boot_ms: int | None) -> None:
         """A valid state message: stamp it, and advance the leader clock."""
@@ -525,6 +536,7 @@ class Companion:
         nav = lt.nav_roll if lt.nav_roll is not None else lt.roll
         target = lt.airspeed + (lt.aspd_error if lt.aspd_error is not None else 0.0)
         setpoint = torch.tensor([nav, target])  # (phi_d^l, v_d^l) as flown now; see the module docstring
+        self.leader_setpoint = (nav, target)
         ages = [self._age(link) for link in self.fleet]
         live = [link.t.ready() and a <= cfg.peer_timeout for link, a in zip(self.fleet, ages, strict=True)]
         rows = [self._state(link) if ok else torch.zeros(6) for link, ok in zip(self.fleet, live, strict=True)]
@@ -547,7 +559,7 @@ class Companion:
                 phi_d, v_d, commanded, over = shielded
                 self.decisions.write(
                     f"{self.step},{self.clock_ms},{slot + 1},{link.t.sysid},{link.t.mode},{int(commanded)},"
-                    f"{phi_d:.6g},{v_d:.6g},{int(over)}\r\n"
+                    f"{phi_d:.6g},{v_d:.6g},{int(over)},{nav:.6g},{target:.6g}\r\n"
                 )
         self.step += 1
 
