@@ -43,6 +43,7 @@ nav:
       - Evaluation: evaluation.md
       - Transfer to JSBSim: jsbsim.md
       - Ground control station: gcs.md
+      - Fly real autopilots: autopilots.md
       - Shield and radio links: safety.md
       - Speed: speed.md
       - Extend fwflock: extend.md

@@ -59,8 +59,19 @@ class FakeVehicle:
         return f"udpout:127.0.0.1:{self.port}"
 
     def got(self, kind: str) -> list:
+        """What the companion sent of ``kind``; COMMAND_LONG without its requests of stream rates
+        (SET_MESSAGE_INTERVAL, telemetry a ground station asks for too: :meth:`streams`)."""
         with self.lock:
-            return [m for m in self.received if m.get_type() == kind]
+            out = [m for m in self.received if m.get_type() == kind]
+        if kind == "COMMAND_LONG":
+            out = [m for m in out if m.command != M.MAV_CMD_SET_MESSAGE_INTERVAL]
+        return out
+
+    def streams(self) -> dict[int, float]:
+        """Message id -> interval [us] that the companion asked for."""
+        with self.lock:
+            return {int(m.param1): m.param2 for m in self.received if m.get_type() == "COMMAND_LONG"
+                    and m.command == M.MAV_CMD_SET_MESSAGE_INTERVAL}  # fmt: skip
 
     def _send_state(self, k: int) -> None:
         mav = self.conn.mav
@@ -154,6 +165,12 @@ def test_commands_a_guided_follower_towards_the_leader(tmp_path, squad):
     targets = follower.got("SET_ATTITUDE_TARGET")
     assert all(m.type_mask == ATTITUDE_MASK and m.target_system == 2 for m in targets)
     assert roll_of(targets[-1]) > 0  # roll right, towards the leader (MAVLink roll: right wing down > 0)
+    assert follower.streams() == {
+        M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 1e5,
+        M.MAVLINK_MSG_ID_ATTITUDE: 1e5,
+        M.MAVLINK_MSG_ID_VFR_HUD: 1e5,
+        M.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT: 1e5,
+    }  # 10 Hz, from the first HEARTBEAT on
     speeds = follower.got("COMMAND_LONG")
     assert speeds[0].command == M.MAV_CMD_DO_CHANGE_SPEED and speeds[0].param1 == 0
     sim = SimConfig()

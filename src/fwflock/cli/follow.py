@@ -31,6 +31,7 @@ def _cmd_follow(args: argparse.Namespace) -> int:
         self_timeout=args.self_timeout,
         end_timeout=args.end_timeout,
         aspd_error_scale=args.aspd_error_scale,
+        stream_hz=args.stream_hz,
     )
     key = read_key(args.signing_key) if args.signing_key else None
     shield = shield_config(args)
@@ -79,6 +80,10 @@ def add_follow(sub: argparse._SubParsersAction) -> None:
         "--aspd-error-scale", type=float, default=d.aspd_error_scale,
         help="m/s per unit of NAV_CONTROLLER_OUTPUT.aspd_error: 0.01 for ArduPlane (it sends cm/s), "
         "1 for a vehicle that sends m/s as the message definition says",
+    )  # fmt: skip
+    p.add_argument(
+        "--stream-hz", type=float, default=d.stream_hz,
+        help="ask each vehicle for its state messages at this rate (MAV_CMD_SET_MESSAGE_INTERVAL; 0: leave them)",
     )  # fmt: skip
     p.add_argument("--out", required=True, help="folder for trajectory.csv, decisions.csv and follow.tlog")
     add_shield(p)

@@ -107,6 +107,11 @@ class FollowConfig:
     """Sends of one command before giving up on its COMMAND_ACK."""
     speed_step: float = 0.1
     """A new airspeed setpoint closer than this to the last one sent is not sent [m/s]."""
+    stream_hz: float = 10.0
+    """Rate [Hz] the companion asks each vehicle for its state messages (GLOBAL_POSITION_INT, ATTITUDE,
+    VFR_HUD, NAV_CONTROLLER_OUTPUT) with MAV_CMD_SET_MESSAGE_INTERVAL, as ground stations do; at
+    ArduPlane's default of 1 Hz a state is up to a second old when a follower decides (0: leave the
+    vehicle's rates)."""
     aspd_error_scale: float = 0.01
     """m/s per unit of NAV_CONTROLLER_OUTPUT.aspd_error: ArduPlane sends cm/s (see the module docstring);
     1.0 for a vehicle that sends m/s as the message definition says."""
@@ -121,6 +126,8 @@ class FollowConfig:
             raise ConfigError(f"FollowConfig.ack_tries must be >= 1 (got {self.ack_tries})")
         if not self.speed_step >= 0:
             raise ConfigError(f"FollowConfig.speed_step must be >= 0 m/s (got {self.speed_step})")
+        if not (math.isfinite(self.stream_hz) and 0 <= self.stream_hz <= 50):
+            raise ConfigError(f"FollowConfig.stream_hz (--stream-hz) must be in [0, 50] Hz (got {self.stream_hz})")
         if not (math.isfinite(self.aspd_error_scale) and self.aspd_error_scale > 0):
             raise ConfigError(f"FollowConfig.aspd_error_scale must be > 0 (got {self.aspd_error_scale})")
 
@@ -360,6 +367,7 @@ class Companion:
                 return
             if t.sysid is None:
                 t.sysid = src
+                self._request_streams(link, src, comp)
             if link.spec.role == "follower":
                 link.mav.srcSystem = t.sysid  # the companion shares its vehicle's system id
             if src != t.sysid:
@@ -422,6 +430,21 @@ class Companion:
         link.t.rx_wall, link.t.rx_clock = time.monotonic(), self.now()
 
     # --- commands --------------------------------------------------------------------------
+    def _request_streams(self, link: _Link, sysid: int, compid: int) -> None:
+        """Ask the vehicle for its state messages at ``stream_hz`` (MAV_CMD_SET_MESSAGE_INTERVAL,
+        interval in microseconds; its COMMAND_ACK is not awaited: at worst the rates stay the vehicle's)."""
+        from pymavlink import mavutil
+
+        if self.cfg.stream_hz <= 0:
+            return
+        m = mavutil.mavlink
+        interval = 1e6 / self.cfg.stream_hz
+        for msg_id in (m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, m.MAVLINK_MSG_ID_ATTITUDE, m.MAVLINK_MSG_ID_VFR_HUD,
+                       m.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT):  # fmt: skip
+            link.conn.mav.command_long_send(
+                sysid, compid, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, interval, 0, 0, 0, 0, 0
+            )
+
     def _command(self, link: _Link, command: int, params: list[float], tries: int = 0) -> None:
         t = link.t
         link.conn.mav.command_long_send(t.sysid, t.compid, command, tries, *params)

@@ -470,9 +470,11 @@ class SimVehicle:
             )  # fmt: skip
         elif name == "NAV_CONTROLLER_OUTPUT":
             _, v_d = self.setpoints()
+            # aspd_error in cm/s, as ArduPlane sends it (GCS_MAVLINK_Plane::send_nav_controller_output:
+            # `plane.airspeed_error * 100`, "incorrect units; see PR#7933"), although the message says m/s
             conn.mav.nav_controller_output_send(
                 math.degrees(self.nav_roll), f["attitude/theta-deg"], round(psi_deg), round(psi_deg), 0,
-                self.altitude_setpoint - self.x8.altitude, v_d - airspeed, 0.0,
+                self.altitude_setpoint - self.x8.altitude, 100.0 * (v_d - airspeed), 0.0,
             )  # fmt: skip
         elif name == "WIND":
             n, e = f["atmosphere/wind-north-fps"] * FT, f["atmosphere/wind-east-fps"] * FT

@@ -68,17 +68,15 @@ PRESETS: dict[str, Preset] = {
     "robust_wind": Preset(
         TrainConfig(reward_scale=0.01), (*_MIXED_LEADERS, ("wind_max", 10.0), ("gust_sigma", 1.5)), compile=True
     ),
-    # Minutes: a short run that learns visibly on a laptop (`fwflock reproduce --preset quick`, the
-    # learning test). Algorithm 1 unchanged; ours are the constant exploration and a reward scale that
-    # lets the critic reach the returns' scale quickly.
+    # Minutes: a short run on a laptop (`fwflock reproduce --preset quick`). Algorithm 1 unchanged;
+    # ours are the short exploration schedule (sigma 0.5 -> 0.05 in rad and m/s over 100 episodes,
+    # as `scaled` over 2000), a reward scale that lets the critic reach the returns' scale quickly,
+    # and the critic at lr 1e-3 so that it keeps up.
     "quick": Preset(
         TrainConfig(
             episodes=150,
             reward_scale=0.01,
-            sigma_start=0.5,
-            sigma_end=0.5,
-            sigma_episodes=0,
-            sigma_units="half_range",  # as when its results (the learning test) were measured
+            sigma_episodes=100,
             lr_critic=1e-3,
             log_every=10,
             checkpoint_every=50,

@@ -1,0 +1,47 @@
+"""The whole MAVLink loop on loopback: ``fwflock sitl`` flies JSBSim X8s that speak MAVLink, and
+``fwflock follow`` flies its followers through GUIDED, each in its own process."""
+
+import csv
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+
+pytest.importorskip("pymavlink")
+pytest.importorskip("jsbsim")
+
+from test_mavlink_sitl import free_port
+
+
+@pytest.mark.slow  # about a minute: 5 followers, 60 simulated seconds at 4x
+def test_sitl_and_follow_fly_five_followers_apart_through_guided(tmp_path):
+    base = free_port(span=12)
+    sitl = subprocess.Popen(
+        [sys.executable, "-m", "fwflock.cli", "sitl", "--followers", "5", "--duration", "60", "--speedup", "4",
+         "--seed", "100", "--base-port", str(base), "--out", str(tmp_path / "sitl")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    swarm = tmp_path / "sitl" / "swarm.toml"
+    for _ in range(200):  # written before the flight starts
+        if swarm.exists() or sitl.poll() is not None:
+            break
+        time.sleep(0.1)
+    follow = subprocess.run(
+        [sys.executable, "-m", "fwflock.cli", "follow", "--swarm", str(swarm), "--checkpoint", "semp",
+         "--end-timeout", "5", "--out", str(tmp_path / "follow")],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    _, err = sitl.communicate(timeout=300)
+    assert sitl.returncode == 0, err
+    assert follow.returncode == 0, follow.stderr
+    summary = json.loads((tmp_path / "sitl" / "summary.json").read_text())
+    assert summary["min_follower_distance"] >= 2.0
+    with open(tmp_path / "follow" / "decisions.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    commanded = {r["sysid"] for r in rows if r["commanded"] in ("1", "True", "true")}
+    assert commanded == {"2", "3", "4", "5", "6"}
+    assert all(r["mode"] in ("15", "GUIDED") for r in rows if r["commanded"] in ("1", "True", "true"))
+    assert (tmp_path / "follow" / "follow.tlog").stat().st_size > 10_000
+    assert (tmp_path / "follow" / "trajectory.csv").stat().st_size > 1_000
