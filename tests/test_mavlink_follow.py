@@ -327,7 +327,7 @@ def test_reads_the_swarm_file_of_fwflock_sitl(tmp_path):
 
 
 def test_a_signing_key_is_32_bytes_or_64_hex_digits(tmp_path):
-    from fwflock.mavlink.companion import read_key
+    from fwflock.mavlink.signing import load_signing_key as read_key
 
     raw, hexed = tmp_path / "raw", tmp_path / "hex"
     raw.write_bytes(bytes(range(32)))

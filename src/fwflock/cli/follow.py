@@ -14,7 +14,8 @@ def _cmd_follow(args: argparse.Namespace) -> int:
         import pymavlink  # noqa: F401
     except ModuleNotFoundError:
         raise ConfigError("fwflock follow needs pymavlink: pip install pymavlink") from None
-    from fwflock.mavlink.companion import Companion, FollowConfig, read_key, read_swarm, specs_from_args
+    from fwflock.mavlink.companion import Companion, FollowConfig, read_swarm, specs_from_args
+    from fwflock.mavlink.signing import load_signing_key
 
     if args.swarm is not None:
         if args.self_conn or args.leader or args.peer:
@@ -33,7 +34,7 @@ def _cmd_follow(args: argparse.Namespace) -> int:
         aspd_error_scale=args.aspd_error_scale,
         stream_hz=args.stream_hz,
     )
-    key = read_key(args.signing_key) if args.signing_key else None
+    key = load_signing_key(args.signing_key) if args.signing_key else None
     shield = shield_config(args)
     from fwflock.eval.follower import follower_actor
 

@@ -13,7 +13,8 @@ from fwflock.config import ConfigError
 
 def _cmd_sitl(args: argparse.Namespace) -> int:
     from fwflock.config import HighFiConfig
-    from fwflock.mavlink.sitl import SitlConfig, load_signing_key, run_sitl
+    from fwflock.mavlink.signing import load_signing_key
+    from fwflock.mavlink.sitl import SitlConfig, run_sitl
     from fwflock.mavlink.vehicle import require_pymavlink
 
     cfg = SitlConfig(

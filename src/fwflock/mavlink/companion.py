@@ -208,20 +208,6 @@ def read_swarm(path: str | Path) -> tuple[list[VehicleSpec], str | None]:
     return specs, key
 
 
-def read_key(path: str | Path) -> bytes:
-    """A MAVLink 2 signing key: a file of exactly 32 bytes, or of 64 hex digits (as ``fwflock sitl`` takes)."""
-    try:
-        key = Path(path).read_bytes()
-    except OSError as e:
-        raise ConfigError(f"--signing-key {path}: cannot read it ({e.strerror or e})") from None
-    text = key.strip()
-    if len(text) == 64 and all(c in b"0123456789abcdefABCDEF" for c in text):
-        return bytes.fromhex(text.decode())
-    if len(key) != 32:
-        raise ConfigError(f"--signing-key {path}: a key is exactly 32 bytes or 64 hex digits (got {len(key)} bytes)")
-    return key
-
-
 def _finite(*values: float) -> bool:
     return all(isinstance(v, int | float) and math.isfinite(v) for v in values)
 
@@ -684,7 +670,6 @@ __all__ = [
     "Companion",
     "FollowConfig",
     "VehicleSpec",
-    "read_key",
     "read_swarm",
     "specs_from_args",
 ]

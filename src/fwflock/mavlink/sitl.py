@@ -60,24 +60,6 @@ from pathlib import Path
 from fwflock.config import ConfigError, HighFiConfig, ScenarioConfig, SimConfig
 
 SAMPLE_PERIOD = 0.1  # seconds of simulated time between rows of trajectory.csv
-KEY_BYTES = 32  # a MAVLink 2 signing key
-
-
-def load_signing_key(path: str | Path) -> bytes:
-    """The 32-byte key in ``path``: 32 raw bytes, or 64 hex digits (whitespace around them ignored)."""
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as e:
-        raise ConfigError(f"--signing-key {path}: cannot be read ({e.strerror or e})") from None
-    if len(raw) == KEY_BYTES:
-        return raw
-    try:
-        key = bytes.fromhex(raw.decode("ascii").strip())
-    except (UnicodeDecodeError, ValueError):
-        key = b""
-    if len(key) != KEY_BYTES:
-        raise ConfigError(f"--signing-key {path}: must hold 32 bytes, or 64 hex digits (got {len(raw)} bytes)")
-    return key
 
 
 @dataclass(frozen=True)
@@ -264,4 +246,4 @@ def _loop(cfg: SitlConfig, vehicles: list, steps: int, every: int, dt: float, li
             time.sleep(ahead)
 
 
-__all__ = ["SitlConfig", "build_squad", "check_ports_free", "load_signing_key", "run_sitl", "swarm_toml"]
+__all__ = ["SitlConfig", "build_squad", "check_ports_free", "run_sitl", "swarm_toml"]
