@@ -124,12 +124,12 @@ def squad():
         v.close()
 
 
-def start(tmp_path, leader, follower, key=None, **cfg):
+def start(tmp_path, leader, follower, key=None, shield=None, **cfg):
     """A companion flying ``follower`` behind ``leader`` with the rule controller, in a thread."""
     actor, sim, _, _ = follower_actor("rule")
     specs = [VehicleSpec(leader.conn_string, "leader", name="leader"), VehicleSpec(follower.conn_string, "follower")]
     cfg = FollowConfig(**{"leader_timeout": 0.5, "self_timeout": 0.5, "end_timeout": 1.0, **cfg})
-    comp = Companion(specs, actor, sim, tmp_path / "out", cfg=cfg, key=key)
+    comp = Companion(specs, actor, sim, tmp_path / "out", shield, cfg=cfg, key=key)
     done = threading.Event()
     thread = threading.Thread(target=lambda: (comp.run(stop=done.is_set), None), daemon=True)
     thread.start()
@@ -190,12 +190,31 @@ def test_commands_a_guided_follower_towards_the_leader(tmp_path, squad):
     decisions = (out / "decisions.csv").read_text().splitlines()
     assert len(decisions) >= 3 and decisions[1].split(",")[5] == "1"
     assert comp.leader_setpoint == pytest.approx((math.radians(10.0), 17.0))  # (phi_d^l, v_d^l) shown
-    assert [float(v) for v in decisions[-1].split(",")[-2:]] == pytest.approx([math.radians(10.0), 17.0], rel=1e-5)
+    assert decisions[0].split(",")[-3:] == ["leader_phi_d", "leader_v_d", "latency_ms"]
+    assert [float(v) for v in decisions[-1].split(",")[-3:-1]] == pytest.approx([math.radians(10.0), 17.0], rel=1e-5)
+    assert 0 < float(decisions[-1].split(",")[-1]) < 10_000  # ms, from the leader's telemetry to the command
     log = mavutil.mavlink_connection(str(out / "follow.tlog"), dialect="ardupilotmega")
     kinds = set()
     while (m := log.recv_match()) is not None:
         kinds.add(m.get_type())
     assert {"SET_ATTITUDE_TARGET", "GLOBAL_POSITION_INT", "COMMAND_ACK", "HEARTBEAT"} <= kinds
+
+
+def test_the_shield_with_no_other_follower_in_view_lets_the_policy_fly(tmp_path, squad):
+    """A lone follower (or one whose peers are all dropped) has nothing to keep apart from: the shield
+    passes the policy's action, where it once stopped the companion."""
+    from fwflock.config import ShieldConfig
+
+    leader, follower = squad(1), squad(2, north=-20.0, east=-150.0)
+    comp, done, thread = start(tmp_path, leader, follower, shield=ShieldConfig())
+    try:
+        assert wait(lambda: len(follower.got("SET_ATTITUDE_TARGET")) >= 2)
+    finally:
+        done.set()
+        thread.join(3)
+    assert not thread.is_alive()
+    rows = (tmp_path / "out" / "decisions.csv").read_text().splitlines()[1:]
+    assert rows and all(r.split(",")[8] == "0" for r in rows)  # never shielded
 
 
 def test_never_commands_outside_guided_and_resumes(tmp_path, squad, capsys):

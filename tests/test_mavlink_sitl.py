@@ -229,7 +229,7 @@ def test_sitl_cli_writes_its_files(tmp_path, capsys):
     base = free_port(6)
     out = tmp_path / "sitl"
     code = main(["sitl", "--followers", "2", "--duration", "3", "--speedup", "20", "--base-port", str(base),
-                 "--out", str(out)])  # fmt: skip
+                 "--no-wait", "--out", str(out)])  # fmt: skip
     assert code == 0
     lines = capsys.readouterr().out.splitlines()
     assert sum(line.startswith("vehicle ") for line in lines) == 3
@@ -283,3 +283,43 @@ def test_message_interval_sets_a_stream_rate_and_params_are_read(flying):
     c.c.mav.param_request_read_send(2, 1, b"GUIDED_TIMEOUT", -1)
     params = [m for m in c.run(0.1) if m.get_type() == "PARAM_VALUE"]
     assert [(p.param_id, p.param_value) for p in params] == [("GUIDED_TIMEOUT", 3.0)]
+
+
+def test_sitl_holds_its_clock_until_every_companion_endpoint_is_heard(tmp_path):
+    """As ArduPilot's SITL waits for its first connection: no simulated time passes before each vehicle's
+    companion endpoint has heard from a client; then the flight runs and is scored as fwflock highfi scores."""
+    import threading
+
+    from fwflock.config import HighFiConfig
+    from fwflock.mavlink.sitl import SitlConfig, run_sitl
+
+    base = free_port(6)
+    cfg = SitlConfig(followers=2, duration=2.0, speedup=50.0, base_port=base)
+    done: dict = {}
+    lines: list[str] = []
+    run = threading.Thread(
+        target=lambda: done.update(run_sitl(cfg, HighFiConfig(followers=2), tmp_path / "o", log=lines.append))
+    )
+    run.start()
+    clients = []
+    try:
+        for _ in range(300):  # the ports are bound once it says it waits
+            if lines and lines[-1].startswith("waiting"):
+                break
+            run.join(0.05)
+        for sysid in (1, 2, 3):
+            if sysid == 3:
+                run.join(1.0)  # two of three heard: still waiting
+                assert run.is_alive() and not (tmp_path / "o" / "summary.json").exists()
+            c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{cfg.ports(sysid)[0]}", source_system=200 + sysid)
+            c.mav.heartbeat_send(mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            clients.append(c)
+        run.join(30.0)
+        assert not run.is_alive()
+    finally:
+        for c in clients:
+            c.close()
+    assert any(line.startswith("waiting for a companion on vehicles 1, 2, 3") for line in lines)
+    assert done["duration"] == pytest.approx(2.0)
+    score = done["score"]
+    assert score["steps"] == 2 and math.isfinite(score["reward"]) and score["mean_rho"] > 0

@@ -19,7 +19,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
 
     cfg = SitlConfig(
         followers=args.followers, speedup=args.speedup, duration=args.duration,
-        base_port=args.base_port, seed=args.seed,
+        base_port=args.base_port, seed=args.seed, wait=args.wait,
     )  # fmt: skip
     if not 0 <= args.wind_speed <= 15:
         raise ConfigError(f"--wind-speed must be in [0, 15] m/s (got {args.wind_speed})")
@@ -61,6 +61,11 @@ def add_sitl(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--base-port", type=int, default=14560,
         help="UDP port of vehicle 1's companion endpoint; vehicle s listens on base + 2(s-1) and the next port",
+    )  # fmt: skip
+    p.add_argument(
+        "--wait", action=argparse.BooleanOptionalAction, default=True,
+        help="hold the clock at 0 until every vehicle's companion endpoint has heard from a client, as "
+        "ArduPilot's SITL waits for its first connection (default: on; --no-wait flies at once)",
     )  # fmt: skip
     p.add_argument("--out", default="runs/sitl", help="output folder (vehicles.json, swarm.toml, trajectory)")
     p.set_defaults(func=_cmd_sitl)

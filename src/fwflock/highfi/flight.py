@@ -109,7 +109,7 @@ def fly_highfi(
     high = torch.tensor(action_bounds(sim))  # the action box (a_r, a_v), Sec. II-C-2
     n = cfg.followers
     active = torch.ones(1, n, dtype=torch.bool)
-    states, alts, rewards, collided, shielded = [], [], [], [], []
+    states, alts, shielded = [], [], []
     guard = Shield.build(sim, shield) if shield is not None else None
     radio = Links(links, seed=seed) if links is not None and not links.perfect else None
 
@@ -146,20 +146,33 @@ def fly_highfi(
         now = read()
         states.append(now[:, :5].numpy())
         flown = lsp
-        r = compute_reward(observe(now[None, 0], lsp[None], now[None, 1:], active), reward)
-        rewards.append(r.total[0].numpy())
-        collided.append(r.collided[0].numpy())
         if progress is not None:
             progress(k + 1, steps)
     wall = time.perf_counter() - t0
-    flight = Flight(
-        states=np.stack(states),
-        active=np.ones((steps + 1, n), dtype=bool),
-        reward=np.stack(rewards),
-        collided=np.stack(collided),
-        shielded=np.stack(shielded) if guard is not None else None,
-    )
+    flight = score_flight(np.stack(states), lead_sp, reward, np.stack(shielded) if guard is not None else None)
     return HighFiFlight(flight, np.array(alts), wall, steps * sim.dt)
 
 
-__all__ = ["HighFiFlight", "fly_highfi", "leader_setpoints"]
+def score_flight(
+    states: np.ndarray, leader_setpoints: np.ndarray, reward: RewardConfig | None = None, shielded=None
+) -> Flight:
+    """A :class:`Flight` of every follower from ``states`` ``[T+1, 1+N, 5]`` (x, y, psi, phi, v, one row
+    per decision step, the leader first) and the leader's setpoints ``[>= T, 2]`` of each step: the
+    reward of step k (eqs. 6-8) is that of the states after it, with the setpoints it flew."""
+    reward = reward or RewardConfig()
+    t1, n = states.shape[0], states.shape[1] - 1
+    full = torch.zeros(t1, n + 1, 6)
+    full[..., :5] = torch.as_tensor(states, dtype=torch.float32)
+    lsp = torch.as_tensor(np.asarray(leader_setpoints[: t1 - 1]), dtype=torch.float32)
+    active = torch.ones(t1 - 1, n, dtype=torch.bool)
+    r = compute_reward(observe(full[1:, 0], lsp, full[1:, 1:], active), reward)  # steps as a batch
+    return Flight(
+        states=np.asarray(states),
+        active=np.ones((t1, n), dtype=bool),
+        reward=r.total.numpy(),
+        collided=r.collided.numpy(),
+        shielded=shielded,
+    )
+
+
+__all__ = ["HighFiFlight", "fly_highfi", "leader_setpoints", "score_flight"]

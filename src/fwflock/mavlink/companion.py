@@ -208,6 +208,11 @@ def read_swarm(path: str | Path) -> tuple[list[VehicleSpec], str | None]:
     return specs, key
 
 
+def _row(obs: Observation, k: int) -> Observation:
+    """Batch row ``k`` of ``obs`` as a batch of one."""
+    return Observation(obs.s_e[k : k + 1], obs.s_o[k : k + 1], obs.s_o_mask[k : k + 1], obs.ego_mask[k : k + 1])
+
+
 def _finite(*values: float) -> bool:
     return all(isinstance(v, int | float) and math.isfinite(v) for v in values)
 
@@ -267,6 +272,7 @@ class _Link:
             if msg.get_type() == "BAD_DATA":
                 self.rejected += 1
                 continue
+            msg.read_at = time.perf_counter()  # the start of a decision's latency
             self._log(msg)
             out.append(msg)
         return out
@@ -324,6 +330,8 @@ class Companion:
         self.next_ms: int | None = None
         self.step = 0
         self.leader_setpoint: tuple[float, float] | None = None  # (phi_d^l [rad], v_d^l [m/s]) last shown
+        self.leader_read_at = 0.0  # perf_counter() when the leader's latest state message was read
+        self.latencies: list[float] = []  # [s] from that message read to each roll command sent
         self.sent_speed: dict[int, float] = {}
         self.pending: dict[tuple[int, int], list] = {}  # (link, command) -> [params, sent at, tries]
         self.acked: Counter = Counter()
@@ -335,7 +343,7 @@ class Companion:
         self.csv.write(CSV_HEADER)
         self.decisions = open(self.out / "decisions.csv", "w", newline="")  # noqa: SIM115
         self.decisions.write(
-            "step,time_boot_ms,uav,sysid,mode,commanded,phi_d,v_d,shielded,leader_phi_d,leader_v_d\r\n"
+            "step,time_boot_ms,uav,sysid,mode,commanded,phi_d,v_d,shielded,leader_phi_d,leader_v_d,latency_ms\r\n"
         )
 
     def now(self) -> float:
@@ -385,19 +393,19 @@ class Companion:
             t.lat, t.lon, t.vn, t.ve = msg.lat * 1e-7, msg.lon * 1e-7, msg.vx / 100.0, msg.vy / 100.0
             if link is self.leader and self.frame is None:
                 self.frame = LocalFrame(t.lat, t.lon)  # the origin at the leader's first fix
-            self._tick(link, msg.time_boot_ms)
+            self._tick(link, msg)
         elif kind == "ATTITUDE":
             if not (_finite(msg.roll, msg.yaw) and abs(msg.roll) <= math.pi and abs(msg.yaw) <= 2 * math.pi):
                 t.bad[kind] += 1
                 return
             t.roll, t.yaw = float(msg.roll), float(msg.yaw)
-            self._tick(link, msg.time_boot_ms)
+            self._tick(link, msg)
         elif kind == "VFR_HUD":
             if not (_finite(msg.airspeed) and 0 <= msg.airspeed < 100):
                 t.bad[kind] += 1
                 return
             t.airspeed = float(msg.airspeed)
-            self._tick(link, None)
+            self._tick(link, msg)
         elif kind == "NAV_CONTROLLER_OUTPUT":
             ok = _finite(msg.nav_roll, msg.aspd_error) and abs(msg.nav_roll) <= 90
             if not (ok and abs(msg.aspd_error * self.cfg.aspd_error_scale) < 100):  # [m/s]
@@ -405,8 +413,11 @@ class Companion:
                 return
             t.nav_roll, t.aspd_error = math.radians(msg.nav_roll), float(msg.aspd_error) * self.cfg.aspd_error_scale
 
-    def _tick(self, link: _Link, boot_ms: int | None) -> None:
+    def _tick(self, link: _Link, msg) -> None:
         """A valid state message: stamp it, and advance the leader clock."""
+        boot_ms = getattr(msg, "time_boot_ms", None)  # VFR_HUD has none
+        if link is self.leader:
+            self.leader_read_at = getattr(msg, "read_at", self.leader_read_at)
         if link is self.leader and boot_ms is not None:
             if self.clock_ms is not None and boot_ms < self.clock_ms - 5000:  # the leader rebooted
                 self.next_ms = None
@@ -560,48 +571,58 @@ class Companion:
                 link.say_once("peer", "telemetry fresh again")
         states = torch.stack([leader, *rows])[:, :5].numpy()
         self.csv.write(csv_step(self.step, states, torch.tensor(live).numpy()))
+        with torch.inference_mode():  # no autograd bookkeeping on the hot path
+            decided = self._decide_flown(leader, setpoint, rows, ages, live)
+        for slot, link, phi_d, v_d, over, latency in decided:
+            commanded = latency is not None
+            self.decisions.write(
+                f"{self.step},{self.clock_ms},{slot + 1},{link.t.sysid},{link.t.mode},{int(commanded)},"
+                f"{phi_d:.6g},{v_d:.6g},{int(over)},{nav:.6g},{target:.6g},"
+                + (f"{latency * 1000:.3f}" if commanded else "") + "\r\n"
+            )
+        self.step += 1
+
+    def _decide_flown(self, leader, setpoint, rows, ages, live) -> list:
+        """Every flown follower's decision, each from its own view, in one batch (the policy row by row,
+        the shield once): ``(slot, link, phi_d, v_d, shielded, latency [s] or None if not commanded)``."""
+        cfg, views = self.cfg, []
         for slot, link in enumerate(self.fleet):
             if link.spec.role != "follower":
                 continue
-            shielded = self._decide_one(slot, link, leader, setpoint, rows, ages, live)
-            if shielded is not None:
-                phi_d, v_d, commanded, over = shielded
-                self.decisions.write(
-                    f"{self.step},{self.clock_ms},{slot + 1},{link.t.sysid},{link.t.mode},{int(commanded)},"
-                    f"{phi_d:.6g},{v_d:.6g},{int(over)},{nav:.6g},{target:.6g}\r\n"
-                )
-        self.step += 1
-
-    def _decide_one(self, slot, link, leader, setpoint, rows, ages, live):
-        """One follower's decision from its own view: ``(phi_d, v_d, commanded, shielded)``, or None."""
-        cfg = self.cfg
-        if not link.t.ready() or ages[slot] > cfg.self_timeout:
-            link.say_once("stale", f"own telemetry older than {cfg.self_timeout:g} s: not commanding it")
-            return None
-        link.say_once("stale", "own telemetry fresh")
-        # its view: itself (exactly) first, then every other live follower, dead-reckoned by its age
-        others = [j for j in range(len(self.fleet)) if j != slot and live[j]]
-        own = rows[slot]
-        view = [own] + [self._reckon(rows[j], ages[j]) for j in others]
-        followers = torch.stack(view)[None]  # [1, 1+J, 6]
-        active = torch.ones(1, followers.shape[1], dtype=torch.bool)
-        obs = observe(leader[None], setpoint[None], followers, active)
+            if not (live[slot] and ages[slot] <= cfg.self_timeout):  # live: every view has the same others
+                link.say_once("stale", f"own telemetry older than {cfg.self_timeout:g} s: not commanding it")
+                continue
+            link.say_once("stale", "own telemetry fresh")
+            # its view: itself (as received) first, then every other live follower, dead-reckoned by its age
+            others = [j for j in range(len(self.fleet)) if j != slot and live[j]]
+            view = torch.stack([rows[slot]] + [self._reckon(rows[j], ages[j]) for j in others])
+            age = [round(min(ages[j], MAX_RECKONING) / self.sim.dt) for j in others]
+            views.append((slot, link, view, age))
+        if not views:
+            return []
+        followers = torch.stack([v for _, _, v, _ in views])  # [B, 1+J, 6]: the same J for every flown follower
+        b, n = followers.shape[:2]
+        active = torch.ones(b, n, dtype=torch.bool)
+        obs = observe(leader[None].expand(b, 6), setpoint[None].expand(b, 2), followers, active)
         ego = torch.zeros_like(active)
-        ego[0, 0] = True  # only slot 0 decides here; the others are what it sees
+        ego[:, 0] = True  # only slot 0 of each view decides; the others are what it sees
         obs = Observation(obs.s_e, obs.s_o, obs.s_o_mask, ego)
-        acts = decide_each(self.actor, obs, self.high)  # [1, 1+J, 2]
-        over = False
-        if self.guard is not None:
-            n = followers.shape[1]
-            age = torch.zeros(1, n, n - 1)
-            age[0, 0] = torch.tensor([round(min(ages[j], MAX_RECKONING) / self.sim.dt) for j in others])
-            acts, intervened = self.guard(obs, acts, age)
-            over = bool(intervened[0, 0])
-        phi_d, v_d = action_to_setpoint(own, acts[0, 0], self.sim).tolist()  # eqs. (4)-(5)
-        commanded = link.t.mode == GUIDED
-        if commanded:
-            self._fly(link, phi_d, v_d)
-        return phi_d, v_d, commanded, over
+        acts = torch.cat([decide_each(self.actor, _row(obs, k), self.high) for k in range(b)])  # [B, 1+J, 2]
+        over = torch.zeros(b, n, dtype=torch.bool)
+        if self.guard is not None and n > 1:  # with no other follower in view there is nothing to keep apart
+            age = torch.zeros(b, n, n - 1)
+            age[:, 0] = torch.tensor([a for _, _, _, a in views], dtype=age.dtype).reshape(b, n - 1)
+            acts, over = self.guard(obs, acts, age)
+        out = []
+        for k, (slot, link, view, _) in enumerate(views):
+            phi_d, v_d = action_to_setpoint(view[0], acts[k, 0], self.sim).tolist()  # eqs. (4)-(5)
+            latency = None
+            if link.t.mode == GUIDED:
+                self._fly(link, phi_d, v_d)
+                latency = time.perf_counter() - self.leader_read_at
+                self.latencies.append(latency)
+            out.append((slot, link, phi_d, v_d, bool(over[k, 0]), latency))
+        return out
 
     # --- the loop --------------------------------------------------------------------------
     def run(self, stop: Callable[[], bool] | None = None) -> int:
@@ -646,6 +667,11 @@ class Companion:
             + f"; {rejected} frames rejected (unsigned, badly signed or corrupt); files in {self.out}",
             flush=True,
         )
+        if self.latencies:
+            ms = sorted(1000 * x for x in self.latencies)
+            p99 = ms[min(len(ms) - 1, math.ceil(0.99 * len(ms)) - 1)]
+            print(f"follow: latency from the leader's telemetry read to a roll command sent: median "
+                  f"{ms[len(ms) // 2]:.1f} ms, p99 {p99:.1f} ms over {len(ms)} commands", flush=True)  # fmt: skip
 
     def close(self) -> None:
         for f in (getattr(self, "csv", None), getattr(self, "decisions", None), self.tlog):

@@ -78,6 +78,9 @@ class SitlConfig:
     """Address the vehicles bind (loopback by default)."""
     seed: int = 0
     """Seed of the spawn positions, the leader's speeds and the turbulence."""
+    wait: bool = True
+    """Hold the clock at 0 until every vehicle's companion endpoint has heard from a client, as
+    ArduPilot's SITL waits for its first connection (``--no-wait``: fly at once)."""
 
     def __post_init__(self) -> None:
         if not 1 <= self.followers <= 10:
@@ -126,7 +129,8 @@ def swarm_toml(rows: list[dict], key_path: str | None, origin: tuple[float, floa
 
 
 def build_squad(cfg: SitlConfig, hf: HighFiConfig, signing_key: bytes | None, sim: SimConfig | None = None):
-    """The vehicles (leader first) of a run, bound to their ports, and the shared local frame."""
+    """The vehicles (leader first) of a run, bound to their ports, the shared local frame, and the leader's
+    setpoints ``[steps, 2]`` (one row per decision step)."""
     from fwflock.highfi.flight import _initial_states, leader_setpoints
     from fwflock.highfi.uav import X8, LocalFrame
     from fwflock.mavlink.vehicle import SimVehicle, VehicleParams
@@ -153,7 +157,7 @@ def build_squad(cfg: SitlConfig, hf: HighFiConfig, signing_key: bytes | None, si
         for v in vehicles:
             v.close()
         raise
-    return vehicles, frame
+    return vehicles, frame, lead_sp
 
 
 def run_sitl(
@@ -169,7 +173,8 @@ def run_sitl(
     from fwflock.outputs import write_text
 
     out = Path(out)
-    vehicles, frame = build_squad(cfg, hf, signing_key)
+    sim = SimConfig()
+    vehicles, frame, lead_sp = build_squad(cfg, hf, signing_key, sim)
     try:
         rows = []
         for v in vehicles:
@@ -185,7 +190,7 @@ def run_sitl(
         for r, v in zip(rows, vehicles, strict=True):
             ep = r["endpoints"]
             log(f"vehicle {v.sysid} {r['role']:8s} {v.mode_name:6s} companion {ep['companion']}  gcs {ep['gcs']}")
-        summary = _fly(cfg, vehicles, out, command)
+        summary = _fly(cfg, vehicles, out, command, sim, lead_sp, log)
     finally:
         for v in vehicles:
             v.close()
@@ -193,7 +198,21 @@ def run_sitl(
     return summary
 
 
-def _fly(cfg: SitlConfig, vehicles: list, out: Path, command: str) -> dict:
+def _wait_for_companions(vehicles: list, log) -> None:
+    """Return once every vehicle's companion endpoint (its first) has received a valid message; the
+    vehicles answer what arrives meanwhile, and their clocks stand still."""
+    waiting = [v for v in vehicles if not v.endpoints[0].heard]
+    if waiting:
+        log(f"waiting for a companion on vehicles {', '.join(str(v.sysid) for v in waiting)} "
+            "(the clock starts when each has heard from one; --no-wait starts at once)")  # fmt: skip
+    while waiting:
+        for v in vehicles:
+            v.receive()
+        waiting = [v for v in waiting if not v.endpoints[0].heard]
+        time.sleep(0.01)
+
+
+def _fly(cfg: SitlConfig, vehicles: list, out: Path, command: str, sim: SimConfig, lead_sp, log=print) -> dict:
     from fwflock.outputs import write_text
 
     dt = vehicles[0].x8.fdm.get_delta_t()
@@ -202,9 +221,14 @@ def _fly(cfg: SitlConfig, vehicles: list, out: Path, command: str) -> dict:
     lines = ["t,sysid,x,y,psi,phi,v,altitude,mode,nav_roll"]
     t0 = time.perf_counter()
     closest = {"all": math.inf, "followers": math.inf}  # [m]
+    samples: list = []  # [T+1][1+N] states at each decision step
+    per_decision = max(1, round(sim.dt / dt))
     interrupted = False
     try:
-        _loop(cfg, vehicles, steps, every, dt, lines, t0, closest)
+        if cfg.wait:
+            _wait_for_companions(vehicles, log)
+        t0 = time.perf_counter()
+        _loop(cfg, vehicles, steps, every, dt, lines, t0, closest, samples, per_decision)
     except KeyboardInterrupt:  # Ctrl-C ends a flight early; what was flown is still written
         interrupted = True
     wall = time.perf_counter() - t0
@@ -217,14 +241,33 @@ def _fly(cfg: SitlConfig, vehicles: list, out: Path, command: str) -> dict:
         "speedup_achieved": flown / wall if wall > 0 else math.inf,
         "min_distance": closest["all"] if math.isfinite(closest["all"]) else None,
         "min_follower_distance": closest["followers"] if math.isfinite(closest["followers"]) else None,
+        "score": _score(samples, lead_sp),
         "vehicles": {str(v.sysid): {"mode": v.mode_name, "counts": dict(v.counts)} for v in vehicles},
     }
 
 
-def _loop(cfg: SitlConfig, vehicles: list, steps: int, every: int, dt: float, lines: list, t0: float, closest: dict):
-    """Step every vehicle ``steps`` times, paced to ``cfg.speedup``, sampling rows into ``lines`` and the
-    closest approaches into ``closest``."""
+def _score(samples: list, lead_sp) -> dict | None:
+    """The flight scored as ``fwflock highfi`` scores one (:func:`fwflock.highfi.flight.score_flight`,
+    :func:`fwflock.eval.squad.flight_summary`: the states once per decision step); None if too short."""
+    import numpy as np
+
+    from fwflock.eval.squad import flight_summary
+    from fwflock.highfi.flight import score_flight
+
+    if len(samples) < 2:
+        return None
+    return flight_summary(score_flight(np.array(samples)[..., :5], lead_sp))
+
+
+def _loop(
+    cfg: SitlConfig, vehicles: list, steps: int, every: int, dt: float, lines: list, t0: float, closest: dict,
+    samples: list, per_decision: int,
+):  # fmt: skip
+    """Step every vehicle ``steps`` times, paced to ``cfg.speedup``, sampling rows into ``lines``, the
+    closest approaches into ``closest`` and every vehicle's state once per decision step into ``samples``."""
     for k in range(steps + 1):
+        if k % per_decision == 0:
+            samples.append([v.x8.state() for v in vehicles])
         if k % every == 0:
             states = [v.x8.state() for v in vehicles]
             for v, s in zip(vehicles, states, strict=True):

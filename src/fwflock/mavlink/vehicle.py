@@ -148,6 +148,7 @@ class _Endpoint:
         self.conn = conn
         self.period = {name: 1.0 / hz for name, hz in rates.items()}  # [s]; absent: not sent
         self.due: dict[str, float] = dict.fromkeys(self.period, 0.0)
+        self.heard = False  # a valid message arrived (a client is connected)
 
     def set_period(self, name: str, period: float | None, now: float) -> None:
         if period is None:
@@ -269,6 +270,7 @@ class SimVehicle:
             if "signature" in str(getattr(msg, "reason", "")):
                 self.counts["refused"] += 1
             return
+        ep.heard = True
         if getattr(msg, "target_system", self.sysid) not in (self.sysid, 0):
             return  # addressed to another vehicle
         handler = getattr(self, f"_on_{kind.lower()}", None)
