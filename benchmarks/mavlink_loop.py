@@ -142,9 +142,11 @@ def main(argv: list[str] | None = None) -> int:
             f"| {sc['mean_rho']:.1f} | {d['mean_rho']:.1f} | {sc['reward']:.2f} | {d['reward']:.2f} "
             f"| {lp['speedup_achieved']:.2f} |"
         )
-    lines.append("")
-    lines.append("| wind [m/s] | flights with a pair < 2 m, loop | direct | mean ρ, loop / direct | reward, loop / direct |")
-    lines.append("|---|---|---|---|---|")
+    lines += [
+        "",
+        "| wind [m/s] | flights with a pair < 2 m, loop | direct | mean ρ, loop / direct | reward, loop / direct |",
+        "|---|---|---|---|---|",
+    ]
     for w in args.winds:
         rs = [r for r in rows if r["wind"] == w]
         close_l = sum(r["loop"]["collisions"] > 0 or r["loop_min_10hz"] < 2.0 for r in rs)

@@ -124,10 +124,13 @@ def squad():
         v.close()
 
 
-def start(tmp_path, leader, follower, key=None, shield=None, **cfg):
-    """A companion flying ``follower`` behind ``leader`` with the rule controller, in a thread."""
+def start(tmp_path, leader, follower, key=None, shield=None, sysids=False, **cfg):
+    """A companion flying ``follower`` behind ``leader`` with the rule controller, in a thread; with
+    ``sysids``, each vehicle's system id is given beforehand, as ``--swarm`` gives it."""
     actor, sim, _, _ = follower_actor("rule")
-    specs = [VehicleSpec(leader.conn_string, "leader", name="leader"), VehicleSpec(follower.conn_string, "follower")]
+    ids = (leader.sysid, follower.sysid) if sysids else (None, None)
+    specs = [VehicleSpec(leader.conn_string, "leader", ids[0], name="leader"),
+             VehicleSpec(follower.conn_string, "follower", ids[1])]  # fmt: skip
     cfg = FollowConfig(**{"leader_timeout": 0.5, "self_timeout": 0.5, "end_timeout": 1.0, **cfg})
     comp = Companion(specs, actor, sim, tmp_path / "out", shield, cfg=cfg, key=key)
     done = threading.Event()
@@ -200,13 +203,27 @@ def test_commands_a_guided_follower_towards_the_leader(tmp_path, squad):
     assert {"SET_ATTITUDE_TARGET", "GLOBAL_POSITION_INT", "COMMAND_ACK", "HEARTBEAT"} <= kinds
 
 
+def test_asks_for_state_streams_when_the_system_ids_are_known_beforehand(tmp_path, squad):
+    """--swarm gives the system ids: the companion still asks each vehicle for its states at --stream-hz
+    (it once did so only for a vehicle whose id it learnt from its HEARTBEAT, and a swarm decided on
+    1 Hz states, up to a second old)."""
+    leader, follower = squad(1), squad(2, north=-20.0, east=-150.0)
+    _, done, thread = start(tmp_path, leader, follower, sysids=True)
+    try:
+        assert wait(lambda: len(leader.streams()) == 4 and len(follower.streams()) == 4)
+    finally:
+        done.set()
+        thread.join(3)
+    assert set(leader.streams().values()) == {100_000.0}  # 10 Hz
+
+
 def test_the_shield_with_no_other_follower_in_view_lets_the_policy_fly(tmp_path, squad):
     """A lone follower (or one whose peers are all dropped) has nothing to keep apart from: the shield
     passes the policy's action, where it once stopped the companion."""
     from fwflock.config import ShieldConfig
 
     leader, follower = squad(1), squad(2, north=-20.0, east=-150.0)
-    comp, done, thread = start(tmp_path, leader, follower, shield=ShieldConfig())
+    _, done, thread = start(tmp_path, leader, follower, shield=ShieldConfig())
     try:
         assert wait(lambda: len(follower.got("SET_ATTITUDE_TARGET")) >= 2)
     finally:

@@ -242,6 +242,7 @@ class _Link:
         self.mav.set_send_callback(self._log_sent)
         self.t = Telemetry(sysid=spec.sysid)
         self.rejected = 0  # frames dropped: unsigned, wrongly signed or corrupt
+        self.asked_streams = False  # SET_MESSAGE_INTERVAL sent
         self.said: dict[str, str] = {}
 
     def _log_sent(self, msg) -> None:
@@ -361,11 +362,13 @@ class Companion:
                 return
             if t.sysid is None:
                 t.sysid = src
-                self._request_streams(link, src, comp)
             if link.spec.role == "follower":
                 link.mav.srcSystem = t.sysid  # the companion shares its vehicle's system id
             if src != t.sysid:
                 return
+            if not link.asked_streams:  # its first HEARTBEAT, its system id known beforehand (--swarm) or not
+                link.asked_streams = True
+                self._request_streams(link, src, comp)
             t.compid = comp
             if msg.type != mavutil.mavlink.MAV_TYPE_FIXED_WING:
                 raise ConfigError(
@@ -574,11 +577,10 @@ class Companion:
         with torch.inference_mode():  # no autograd bookkeeping on the hot path
             decided = self._decide_flown(leader, setpoint, rows, ages, live)
         for slot, link, phi_d, v_d, over, latency in decided:
-            commanded = latency is not None
+            ms = "" if latency is None else f"{latency * 1000:.3f}"
             self.decisions.write(
-                f"{self.step},{self.clock_ms},{slot + 1},{link.t.sysid},{link.t.mode},{int(commanded)},"
-                f"{phi_d:.6g},{v_d:.6g},{int(over)},{nav:.6g},{target:.6g},"
-                + (f"{latency * 1000:.3f}" if commanded else "") + "\r\n"
+                f"{self.step},{self.clock_ms},{slot + 1},{link.t.sysid},{link.t.mode},{int(latency is not None)},"
+                f"{phi_d:.6g},{v_d:.6g},{int(over)},{nav:.6g},{target:.6g},{ms}\r\n"
             )
         self.step += 1
 
