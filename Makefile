@@ -12,9 +12,14 @@ STAMP := $(VENV)/.installed
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
 
-$(STAMP): pyproject.toml | $(BIN)/python
+$(STAMP): pyproject.toml Makefile | $(BIN)/python
 	$(BIN)/python -m pip install --quiet "$(TORCH_PIN)"
 	$(BIN)/python -m pip install --quiet -e ".[dev,ray,onnx,highfi,gcs,mavlink]"
+	# MAVProxy, the console ground station a test connects to a simulated vehicle: its wheel also
+	# requires vtk and opencv (for its 3-D map module, which the console does not load), so it is
+	# installed without them and with the dependencies its console uses.
+	$(BIN)/python -m pip install --quiet --no-deps "mavproxy==1.8.75"
+	$(BIN)/python -m pip install --quiet defusedxml pynmeagps pyserial
 	touch $(STAMP)
 
 install: $(STAMP)

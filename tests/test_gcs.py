@@ -2,6 +2,7 @@
 
 import json
 import math
+import sys
 import time
 
 import numpy as np
@@ -572,12 +573,33 @@ def test_half_open_sockets_and_unfinished_requests_are_closed_within_the_handsha
             assert json.loads(ws.recv())["type"] == "hello"
 
 
+DOWNLOADERS = """
+import json, sys, threading
+import httpx2 as httpx
+
+base, token, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
+sizes = []
+
+def download():
+    with httpx.Client(headers={"Authorization": f"token {token}"}, timeout=60) as c:
+        with c.stream("GET", base + "trajectory.csv") as r:
+            sizes.append((r.status_code, sum(chunk.count(b"\\n") for chunk in r.iter_bytes())))
+
+threads = [threading.Thread(target=download) for _ in range(n)]
+for t in threads:
+    t.start()
+for t in threads:
+    t.join()
+print(json.dumps(sizes))
+"""
+"""Browsers downloading at once: a process of their own, as browsers are, so that what holds the
+server's interpreter is the server's own work."""
+
+
 def test_parallel_downloads_of_a_long_flight_do_not_stop_the_engine():
     """12 downloads of trajectory.csv at 36,000 recorded steps (built in threads, streamed) while the
     station flies at 10x; the gaps between frames are measured in benchmarks/gcs.py."""
-    import threading
-
-    import httpx2 as httpx
+    import subprocess
 
     from fwflock.gcs.uvicorn_host import BackgroundServer
 
@@ -585,21 +607,15 @@ def test_parallel_downloads_of_a_long_flight_do_not_stop_the_engine():
     _fill(flight, 36_000)
     with BackgroundServer(flight) as server:
         time.sleep(0.3)
-        sizes, t0, w0 = [], flight.t, time.monotonic()
-
-        def download():
-            with httpx.Client(headers={"Authorization": f"token {server.token}"}, timeout=60) as c:
-                r = c.get(server.base + "trajectory.csv")
-                sizes.append((r.status_code, r.text.count("\n")))
-
-        threads = [threading.Thread(target=download) for _ in range(12)]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
+        t0, w0 = flight.t, time.monotonic()
+        run = subprocess.run(
+            [sys.executable, "-c", DOWNLOADERS, server.base, server.token, "12"],
+            capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
         wall, steps = time.monotonic() - w0, flight.t - t0
+    assert run.returncode == 0, run.stderr
     rows = 1 + (1 + flight.cfg.max_followers) * 36_001
-    assert sizes == [(200, rows)] * 12
+    assert [tuple(x) for x in json.loads(run.stdout)] == [(200, rows)] * 12
     assert steps >= 1 and steps >= 2 * wall, (steps, wall)  # 10 steps/s when nothing is in the way
 
 

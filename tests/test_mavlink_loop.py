@@ -17,9 +17,8 @@ from test_mavlink_sitl import free_port
 
 @pytest.mark.slow  # about a minute: 5 followers, 60 simulated seconds at 4x
 def test_sitl_and_follow_fly_five_followers_through_guided(tmp_path):
-    """Both ends run, every follower is commanded in GUIDED, and the logs are written. The separation
-    is not asserted: on a loaded machine the loop has let a pair come within 2 m (docs/autopilots.md,
-    Known limits), which issue 34's target forbids; the summary's value is printed."""
+    """Both ends run, no two followers come within 2 m, every follower is commanded in GUIDED, and the
+    logs are written (the parity with the direct transfer is measured in benchmarks/mavlink_loop.py)."""
     base = free_port(span=12)
     sitl = subprocess.Popen(
         [sys.executable, "-m", "fwflock.cli", "sitl", "--followers", "5", "--duration", "60", "--speedup", "4",
@@ -40,8 +39,9 @@ def test_sitl_and_follow_fly_five_followers_through_guided(tmp_path):
     assert sitl.returncode == 0, err
     assert follow.returncode == 0, follow.stderr
     summary = json.loads((tmp_path / "sitl" / "summary.json").read_text())
-    print(f"closest follower pair: {summary['min_follower_distance']:.2f} m")
-    assert summary["min_follower_distance"] > 0.0
+    assert summary["min_follower_distance"] > 2.0, summary["min_follower_distance"]
+    assert summary["score"]["steps"] == 60 and summary["score"]["collisions"] == 0
+    assert "latency from the leader" in follow.stdout
     with open(tmp_path / "follow" / "decisions.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     commanded = {r["sysid"] for r in rows if r["commanded"] in ("1", "True", "true")}

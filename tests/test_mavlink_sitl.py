@@ -7,6 +7,9 @@ ephemeral loopback port.
 import json
 import math
 import socket
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
@@ -323,3 +326,56 @@ def test_sitl_holds_its_clock_until_every_companion_endpoint_is_heard(tmp_path):
     assert done["duration"] == pytest.approx(2.0)
     score = done["score"]
     assert score["steps"] == 2 and math.isfinite(score["reward"]) and score["mean_rho"] > 0
+
+
+def test_mavproxy_connects_and_sees_the_mode_and_position(tmp_path):
+    """A standard ground station: MAVProxy, non-interactive, on a vehicle's ground-station endpoint,
+    sees the vehicle, its mode (printed) and its position (in the telemetry log MAVProxy writes)."""
+    import shutil
+    import subprocess
+    import threading
+
+    pytest.importorskip("MAVProxy")
+    exe = shutil.which("mavproxy.py") or str(Path(sys.executable).parent / "mavproxy.py")
+    port = free_port()
+    v = SimVehicle(X8(LocalFrame(), 30.0, -20.0, 0.3, 15.0), 2, [f"udpin:127.0.0.1:{port}"], "GUIDED")
+    stop = threading.Event()
+
+    def fly():  # real time, as a ground station expects
+        t0 = time.monotonic()
+        while not stop.is_set():
+            if v.time < time.monotonic() - t0:
+                v.step()
+            else:
+                time.sleep(0.002)
+
+    flier = threading.Thread(target=fly, daemon=True)
+    flier.start()
+    proc = subprocess.Popen(
+        [sys.executable, exe, f"--master=udpout:127.0.0.1:{port}", "--non-interactive"],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    seen: list[str] = []
+    try:
+        reader = threading.Thread(target=lambda: seen.extend(iter(proc.stdout.readline, "")), daemon=True)
+        reader.start()
+        end = time.monotonic() + 30
+        while time.monotonic() < end and not any("Mode GUIDED" in line for line in seen):
+            time.sleep(0.1)
+        time.sleep(1.5)  # a position or two more into its log
+    finally:
+        proc.terminate()
+        proc.wait(10)
+        stop.set()
+        flier.join(2)
+        v.close()
+    text = "".join(seen)
+    assert "Detected vehicle 2:1" in text and "online system 2" in text and "Mode GUIDED" in text, text
+    assert "fence breach" not in text
+    log = mavutil.mavlink_connection(str(tmp_path / "mav.tlog"), dialect="ardupilotmega")
+    positions = []
+    while (m := log.recv_match(type="GLOBAL_POSITION_INT")) is not None:
+        positions.append(m)
+    assert positions and positions[-1].get_srcSystem() == 2
+    lat0, lon0 = math.degrees(LocalFrame().lat0), math.degrees(LocalFrame().lon0)
+    assert abs(positions[-1].lat * 1e-7 - lat0) < 0.01 and abs(positions[-1].lon * 1e-7 - lon0) < 0.01

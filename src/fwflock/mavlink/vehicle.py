@@ -441,8 +441,11 @@ class SimVehicle:
                 | mav.MAV_SYS_STATUS_SENSOR_GPS
             )
             c = self.counts
+            # ArduPilot sets a health bit for what has not failed, present or not: a geofence that is not
+            # there has not breached (ground stations read a missing GEOFENCE health bit as a breach)
+            health = sensors | mav.MAV_SYS_STATUS_GEOFENCE
             conn.mav.sys_status_send(
-                sensors, sensors, sensors, 0, 12600, -1, -1, 0, 0,
+                sensors, sensors, health, 0, 12600, -1, -1, 0, 0,
                 min(c["invalid"], 65535), min(c["not_guided"], 65535), min(c["refused"], 65535), 0,
             )  # fmt: skip
         elif name == "GLOBAL_POSITION_INT":
