@@ -36,32 +36,13 @@ import numpy as np
 
 from fwflock.config import HighFiConfig, ShieldConfig, SimConfig
 from fwflock.highfi.run import run_batch
-
-
-def free_base_port(span: int) -> int:
-    """The first port of ``span`` consecutive free UDP ports on loopback."""
-    import socket
-
-    for base in range(20000, 60000, span):
-        socks = []
-        try:
-            for p in range(base, base + span):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", p))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free UDP ports")
+from fwflock.mavlink.sitl import free_ports
 
 
 def fly_loop(args, seed: int, wind: float, out: Path) -> dict:
     """One ``sitl`` + ``follow`` flight; the sitl summary plus the companion's decisions."""
     fw = [sys.executable, "-m", "fwflock.cli"]
-    base = free_base_port(2 * (args.followers + 1))
+    base = free_ports("127.0.0.1", 2 * (args.followers + 1))
     sitl = subprocess.Popen(
         [*fw, "sitl", "--followers", str(args.followers), "--duration", str(args.duration),
          "--speedup", str(args.speedup), "--seed", str(seed), "--wind-speed", str(wind),

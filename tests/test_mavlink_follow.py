@@ -20,23 +20,18 @@ mavutil = pytest.importorskip("pymavlink.mavutil")
 from fwflock.config import SimConfig  # noqa: E402
 from fwflock.eval.follower import follower_actor  # noqa: E402
 from fwflock.mavlink.companion import ATTITUDE_MASK, GUIDED, Companion, FollowConfig, VehicleSpec  # noqa: E402
+from fwflock.mavlink.sitl import free_ports  # noqa: E402
 
 M = mavutil.mavlink
 SPEEDUP = 5.0  # vehicle seconds per wall second: a decision every 0.2 s
 LAT0, LON0 = 47.0, 8.0
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 class FakeVehicle:
     """A scripted vehicle: position ``north``, ``east`` [m] from (LAT0, LON0), heading north, ``mode``."""
 
     def __init__(self, sysid, north=0.0, east=0.0, mode=GUIDED, mav_type=M.MAV_TYPE_FIXED_WING, key=None):
-        self.port = free_port()
+        self.port = free_ports()
         self.conn = mavutil.mavlink_connection(
             f"udpin:127.0.0.1:{self.port}", source_system=sysid, source_component=1, dialect="ardupilotmega"
         )
@@ -327,7 +322,7 @@ def test_refuses_a_vehicle_that_is_not_fixed_wing(tmp_path, squad, capsys):
 
 def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     out = ["--checkpoint", "rule", "--out", str(tmp_path / "o")]
-    peer = f"udpout:127.0.0.1:{free_port()}"
+    peer = f"udpout:127.0.0.1:{free_ports()}"
     bad_key = tmp_path / "key"
     bad_key.write_bytes(b"short")
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:

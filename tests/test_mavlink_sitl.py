@@ -18,6 +18,7 @@ pytest.importorskip("jsbsim")
 
 from fwflock.cli import main
 from fwflock.highfi.uav import X8, LocalFrame
+from fwflock.mavlink.sitl import free_ports
 from fwflock.mavlink.vehicle import MODES, SimVehicle, require_pymavlink
 
 mavutil = require_pymavlink()
@@ -27,27 +28,8 @@ ROLL_ONLY = 0b00000110  # SET_ATTITUDE_TARGET type_mask: ignore pitch and yaw ra
 
 
 def free_port(span: int = 1) -> int:
-    """A UDP port with ``span`` free ports from it (bound, then released)."""
-    for _ in range(50):
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        s.bind(("127.0.0.1", 0))
-        base = s.getsockname()[1]
-        s.close()
-        if base + span > 65535:
-            continue
-        socks = []
-        try:
-            for p in range(base, base + span):
-                t = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(t)
-                t.bind(("127.0.0.1", p))
-            return base
-        except OSError:
-            continue
-        finally:
-            for t in socks:
-                t.close()
-    raise RuntimeError("no free UDP ports")
+    """A UDP port with ``span`` free ports from it on loopback."""
+    return free_ports("127.0.0.1", span)
 
 
 class Client:

@@ -5,7 +5,8 @@ random airspeed changes, :func:`fwflock.highfi.flight.leader_setpoints`); system
 the followers, spawned where ``fwflock highfi`` spawns them and started in GUIDED, flying straight
 at their spawn airspeed until commanded (after GUIDED_TIMEOUT without a SET_ATTITUDE_TARGET they
 loiter, as ArduPlane does; see :mod:`fwflock.mavlink.vehicle`). All vehicles step in one loop at
-JSBSim's rate, ``speedup`` times real time.
+JSBSim's rate, ``speedup`` times real time, from the moment every vehicle's companion endpoint has
+heard from a client (``SitlConfig.wait``; until then the clock stands at 0).
 
 Ports: vehicle ``s`` (system id) listens on ``base_port + 2 (s - 1)`` for its companion and on the
 next port for a ground station; the client side connects with ``udpout:127.0.0.1:PORT`` and must
@@ -42,8 +43,9 @@ Files written to the output folder, before the flight starts:
 After the flight: ``trajectory.csv`` (every vehicle at 10 Hz of simulated time: ``t, sysid, x, y,
 psi, phi, v, altitude, mode, nav_roll``; x north, y west [m], as :mod:`fwflock.highfi.uav`) and
 ``summary.json`` (simulated duration, wall time, whether Ctrl-C ended it early, the minimum distance
-between any two vehicles and between followers, each vehicle's final mode and counters of ignored
-messages).
+between any two vehicles and between followers every 0.1 s, ``score``: the flight scored as
+``fwflock highfi`` scores one, from the states at each decision step, and each vehicle's final mode
+and counters of ignored messages).
 """
 
 from __future__ import annotations
@@ -111,6 +113,24 @@ def check_ports_free(host: str, ports: list[int]) -> None:
             raise ConfigError(f"--base-port: UDP port {host}:{port} is not free ({why})") from None
         finally:
             s.close()
+
+
+def free_ports(host: str = "127.0.0.1", span: int = 1) -> int:
+    """The first of ``span`` consecutive UDP ports that are free on ``host`` now (each bound, then
+    released), for tests and benchmarks that run several loops side by side."""
+    for _ in range(50):
+        probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        probe.bind((host, 0))
+        base = probe.getsockname()[1]
+        probe.close()
+        if base + span > 65535:
+            continue
+        try:
+            check_ports_free(host, list(range(base, base + span)))
+        except ConfigError:
+            continue
+        return base
+    raise ConfigError(f"no {span} consecutive free UDP ports on {host}")
 
 
 def _toml_str(s: str) -> str:
@@ -289,4 +309,4 @@ def _loop(
             time.sleep(ahead)
 
 
-__all__ = ["SitlConfig", "build_squad", "check_ports_free", "run_sitl", "swarm_toml"]
+__all__ = ["SitlConfig", "build_squad", "check_ports_free", "free_ports", "run_sitl", "swarm_toml"]
