@@ -56,7 +56,7 @@ def reference(tmp_path_factory):
     return out
 
 
-@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGKILL, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)])  # ~25 s each
 def test_killed_run_resumes_bitwise(tmp_path, reference, sig):
     out = tmp_path / "run"
     p = _train(out)
@@ -131,6 +131,7 @@ def test_resume_rejects_settings_it_would_ignore(tmp_path, reference, capsys):
     assert "drop --embedding" in err and len(err.splitlines()) == 1
 
 
+@pytest.mark.slow  # ~30 s: a training killed inside its checkpoint write, then resumed
 def test_a_run_killed_while_writing_a_checkpoint_resumes_bitwise(tmp_path, reference):
     """kill -9 while the writer is paused between writing the new checkpoint and renaming it into
     place (the testing hook $FWFLOCK_CHECKPOINT_PAUSE), at the run's second checkpoint."""
