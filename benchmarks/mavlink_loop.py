@@ -40,7 +40,15 @@ from fwflock.mavlink.sitl import free_ports
 
 
 def fly_loop(args, seed: int, wind: float, out: Path) -> dict:
-    """One ``sitl`` + ``follow`` flight; the sitl summary plus the companion's decisions."""
+    """One ``sitl`` + ``follow`` flight; the sitl summary plus the companion's decisions. A folder that
+    holds a finished flight of the same duration is read, not flown again (a rerun resumes)."""
+    summary_path, decisions_path = out / "sitl" / "summary.json", out / "follow" / "decisions.csv"
+    if summary_path.exists() and decisions_path.exists():
+        summary = json.loads(summary_path.read_text())
+        if abs(summary["duration"] - args.duration) < 1e-6 and not summary["interrupted"]:
+            return _with_decisions(summary, decisions_path)
+    if out.exists():
+        raise SystemExit(f"{out} holds an unfinished flight: remove it, then run again")
     fw = [sys.executable, "-m", "fwflock.cli"]
     base = free_ports("127.0.0.1", 2 * (args.followers + 1))
     sitl = subprocess.Popen(
@@ -49,21 +57,24 @@ def fly_loop(args, seed: int, wind: float, out: Path) -> dict:
          "--turbulence", args.turbulence, "--base-port", str(base), "--out", str(out / "sitl")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
-    swarm = out / "sitl" / "swarm.toml"
-    while not swarm.exists():
-        if sitl.poll() is not None:
-            raise SystemExit(f"fwflock sitl failed: {sitl.stderr.read()}")
-        time.sleep(0.1)
+    for line in sitl.stdout:  # its vehicles are bound, and it waits for the companion
+        if line.startswith("waiting for a companion"):
+            break
+    else:
+        raise SystemExit(f"fwflock sitl failed: {sitl.stderr.read()}")
     follow = subprocess.run(
-        [*fw, "follow", "--swarm", str(swarm), "--checkpoint", args.checkpoint, "--end-timeout", "5",
-         "--out", str(out / "follow"), *(["--shield"] if args.shield else [])],
+        [*fw, "follow", "--swarm", str(out / "sitl" / "swarm.toml"), "--checkpoint", args.checkpoint,
+         "--end-timeout", "5", "--out", str(out / "follow"), *(["--shield"] if args.shield else [])],
         capture_output=True, text=True,
     )  # fmt: skip
     _, err = sitl.communicate()
     if sitl.returncode or follow.returncode:
         raise SystemExit(f"the loop failed: sitl {sitl.returncode} {err}\nfollow {follow.returncode} {follow.stderr}")
-    summary = json.loads((out / "sitl" / "summary.json").read_text())
-    with open(out / "follow" / "decisions.csv", newline="") as fh:
+    return _with_decisions(json.loads(summary_path.read_text()), decisions_path)
+
+
+def _with_decisions(summary: dict, path: Path) -> dict:
+    with open(path, newline="") as fh:
         summary["decisions"] = [r for r in csv.DictReader(fh) if r["latency_ms"]]
     return summary
 
