@@ -7,7 +7,9 @@ swarm file from one process, each still deciding from its own view). Over MAVLin
 each follower's observation (eqs. 2-3) with :func:`fwflock.mdp.observation.observe`, runs the policy
 (:func:`fwflock.eval.follower.decide_each`), optionally through the shield, turns the action into
 roll and airspeed setpoints (eqs. 4-5, :func:`fwflock.sim.kinematics.action_to_setpoint`) and sends
-them to the follower's autopilot. Altitude stays with the autopilot.
+them to the follower's autopilot. Altitude stays with the autopilot. The followers of one process
+decide in one batch, each from its own view; ``decisions.csv`` records each command's latency, from
+reading the leader's newest telemetry to sending the roll command.
 
 =====================  ===================================================  ==========================
 Read (each vehicle)    use                                                  rate
