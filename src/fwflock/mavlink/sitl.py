@@ -286,10 +286,11 @@ def _loop(
     """Step every vehicle ``steps`` times, paced to ``cfg.speedup``, sampling rows into ``lines``, the
     closest approaches into ``closest`` and every vehicle's state once per decision step into ``samples``."""
     for k in range(steps + 1):
-        if k % per_decision == 0:
-            samples.append([v.x8.state() for v in vehicles])
-        if k % every == 0:
+        if k % per_decision == 0 or k % every == 0:
             states = [v.x8.state() for v in vehicles]
+        if k % per_decision == 0:
+            samples.append(states)
+        if k % every == 0:
             for v, s in zip(vehicles, states, strict=True):
                 lines.append(
                     f"{v.time:.2f},{v.sysid},{s[0]:.3f},{s[1]:.3f},{s[2]:.5f},{s[3]:.5f},{s[4]:.3f},"
