@@ -109,14 +109,30 @@ class Shield:
             out.append(state[..., :2])
         return torch.stack(out)
 
-    def _fly(self, state: Tensor, actions: Tensor) -> Tensor:
-        """``state [..., 6]`` flying each of ``actions [..., K, 2]`` through eqs. (4)-(5), then holding
-        those setpoints -> ``[S, ..., K, 2]`` positions at each sample."""
+    def _roll_out_together(self, *flights: tuple[Tensor, Tensor]) -> list[Tensor]:
+        """:meth:`_roll_out` of several ``(state [..., 6], setpoint [..., 2])`` pairs of any shapes in
+        one batch (a roll-out is a few thousand small ops, so each one saved counts) -> each pair's
+        ``[S, ..., 2]``."""
+        shapes = [state.shape[:-1] for state, _ in flights]
+        state = torch.cat([s.reshape(-1, 6) for s, _ in flights])
+        setpoint = torch.cat([sp.reshape(-1, 2) for _, sp in flights])
+        path = self._roll_out(state, setpoint)  # [S, M, 2]
+        sizes = [math.prod(shape) for shape in shapes]
+        return [p.reshape(self.samples, *shape, 2) for p, shape in zip(path.split(sizes, 1), shapes, strict=True)]
+
+    def _ego_start(self, state: Tensor, actions: Tensor) -> tuple[Tensor, Tensor]:
+        """``state [..., 6]`` flying each of ``actions [..., K, 2]``: the start ``[..., K, 6]`` and, through
+        eqs. (4)-(5), the setpoints held from there ``[..., K, 2]``."""
         sim = self.sim
         phi = (state[..., 3, None] + actions[..., 0]).clamp(-sim.roll_bound, sim.roll_bound)  # eq. (4)
         v = (state[..., 4, None] + actions[..., 1]).clamp(sim.v_min, sim.v_max)  # eq. (5)
-        start = state[..., None, :].expand(*actions.shape[:-1], 6)
-        return self._roll_out(start.contiguous(), torch.stack((phi, v), -1))
+        return state[..., None, :].expand(*actions.shape[:-1], 6), torch.stack((phi, v), -1)
+
+    def _fly(self, state: Tensor, actions: Tensor) -> Tensor:
+        """``state [..., 6]`` flying each of ``actions [..., K, 2]`` through eqs. (4)-(5), then holding
+        those setpoints -> ``[S, ..., K, 2]`` positions at each sample."""
+        start, setpoint = self._ego_start(state, actions)
+        return self._roll_out(start.contiguous(), setpoint)
 
     def closest_approach(
         self, obs: Observation, actions: Tensor, age: Tensor | None = None, react: bool = False
@@ -145,7 +161,6 @@ class Shield:
         all in one frame."""
         sim, cfg = self.sim, self.cfg
         dt = own.dtype
-        ego_path = self._fly(own, actions)  # [S, B, N, K, 2]
         o_phi, o_v = others[..., 3][None], others[..., 4][None]
         others = others[None]  # [1, B, N, J, 6]
         doubt = torch.zeros_like(mask, dtype=dt) if age is None else age.to(dt)  # steps of the other's flight to guess
@@ -160,7 +175,9 @@ class Shield:
             o_phi = (o_phi + hyp[:, 0, None, None, None] * a_r * steps).clamp(-sim.roll_bound, sim.roll_bound)
             o_v = (o_v + hyp[:, 1, None, None, None] * a_v * steps).clamp(sim.v_min, sim.v_max)
             others = others.expand(hyp.shape[0], -1, -1, -1, -1)
-        other_path = self._roll_out(others.contiguous(), torch.stack((o_phi, o_v), -1))  # [S, H, B, N, J, 2]
+        ego_path, other_path = self._roll_out_together(  # [S, B, N, K, 2] and [S, H, B, N, J, 2]
+            self._ego_start(own, actions), (others.expand(*o_phi.shape, 6), torch.stack((o_phi, o_v), -1))
+        )
         other_path = other_path.permute(0, 2, 3, 1, 4, 5)  # [S, B, N, H, J, 2]
         d = torch.linalg.vector_norm(ego_path[:, :, :, :, None, None] - other_path[:, :, :, None], dim=-1)
         if age is not None:  # d: [S, B, N, K, H, J]
