@@ -612,7 +612,7 @@ class LinkConfig:
         validate(self)
 
 
-GCS_BACKENDS = ("kinematic", "jsbsim")
+GCS_BACKENDS = ("kinematic", "jsbsim", "mavlink")
 TIME_FACTORS = (1.0, 2.0, 5.0, 10.0)
 
 
@@ -629,7 +629,9 @@ class GcsConfig:
     max_followers: int = field(20, lo=1, hi=20)
     """Most followers the squad may hold; joins beyond it are refused."""
     backend: str = field("kinematic", choices=GCS_BACKENDS)
-    """``kinematic`` (eq. 1) or ``jsbsim`` (X8s with their autopilots; wind and turbulence from HighFiConfig)."""
+    """``kinematic`` (eq. 1), ``jsbsim`` (X8s with their autopilots; wind and turbulence from HighFiConfig) or
+    ``mavlink`` (the vehicles of a ``vehicles.json`` over MAVLink, flown by their companions; the station
+    shows them and flies the leader, :mod:`fwflock.gcs.mavlink`)."""
     time_factor: float = field(1.0, choices=TIME_FACTORS)
     """Simulated seconds per wall-clock second at the start: one of 1, 2, 5, 10."""
     display_hz: float = field(20.0, lo=1, hi=60, unit="Hz")

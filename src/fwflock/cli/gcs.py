@@ -55,6 +55,26 @@ def _gcs_record(args: argparse.Namespace) -> Path | None:
     return folder
 
 
+def _mavlink_speedup(args: argparse.Namespace) -> float:
+    """The vehicles' speedup from ``--vehicles`` (the station's clock follows it); one line on what a
+    MAVLink station cannot do."""
+    import json
+
+    from fwflock.config import TIME_FACTORS
+    from fwflock.gcs.mavlink import read_vehicles
+    from fwflock.mavlink.vehicle import require_pymavlink
+
+    require_pymavlink()
+    if args.vehicles is None:
+        raise ConfigError("--backend mavlink needs --vehicles FILE (the vehicles.json that fwflock sitl writes)")
+    speedup = read_vehicles(args.vehicles).get("speedup", 1.0)
+    if speedup not in TIME_FACTORS:
+        factors = ", ".join(f"{f:g}" for f in TIME_FACTORS)
+        raise ConfigError(f"--vehicles {args.vehicles}: speedup {json.dumps(speedup)}; the station keeps pace at "
+                          f"{factors} only")  # fmt: skip
+    return float(speedup)
+
+
 def _cmd_gcs(args: argparse.Namespace) -> int:
     import errno
     import socket
@@ -62,9 +82,15 @@ def _cmd_gcs(args: argparse.Namespace) -> int:
     from fwflock.config import GcsConfig, HighFiConfig
     from fwflock.gcs.access import Access, is_loopback
 
+    mavlink = args.backend == "mavlink"
+    if mavlink:
+        speedup = _mavlink_speedup(args)
+    elif args.vehicles is not None or args.signing_key is not None:
+        raise ConfigError(f"{'--vehicles' if args.vehicles else '--signing-key'} is for --backend mavlink")
     cfg = GcsConfig(
-        followers=args.followers, backend=args.backend, time_factor=args.time_factor, stick_timeout=args.stick_timeout
-    )
+        followers=0 if mavlink else args.followers, backend=args.backend,
+        time_factor=speedup if mavlink else args.time_factor, stick_timeout=args.stick_timeout,
+    )  # fmt: skip
     highfi = HighFiConfig(wind_speed=args.wind_speed, wind_from=args.wind_from, turbulence=args.turbulence)
     if not 1 <= args.port <= 65535:
         raise ConfigError(f"--port must be in 1..65535 (got {args.port})")
@@ -114,10 +140,17 @@ def _cmd_gcs(args: argparse.Namespace) -> int:
     from fwflock.gcs.uvicorn_host import uvicorn_config
 
     torch.set_num_threads(1)
-    flight = LiveFlight(
-        args.checkpoint, cfg, highfi, seed=args.seed, shield=shield_config(args), links=link_config(args),
-        record=record,
-    )  # fmt: skip
+    if mavlink:
+        from fwflock.gcs.mavlink import MavlinkFlight
+        from fwflock.mavlink.signing import load_signing_key
+
+        key = load_signing_key(args.signing_key) if args.signing_key else None
+        flight: LiveFlight = MavlinkFlight(args.vehicles, cfg, key, record=record)
+    else:
+        flight = LiveFlight(
+            args.checkpoint, cfg, highfi, seed=args.seed, shield=shield_config(args), links=link_config(args),
+            record=record,
+        )  # fmt: skip
     access = Access.for_server(
         args.host, args.port, token, secure=secure, allow_hosts=args.allow_host, allow_origins=args.allow_origin
     )
@@ -135,7 +168,8 @@ def _cmd_gcs(args: argparse.Namespace) -> int:
             + ", ".join(sorted(access.hosts))
             + " (--allow-host adds one)"
         )
-    print(f"ground control station: {url} (followers fly {flight.controller}; Ctrl-C stops)")
+    flying = flight.links_text() if mavlink else f"followers fly {flight.controller}"
+    print(f"ground control station: {url} ({flying}; Ctrl-C stops)")
     if record is not None:
         print(f"recording: {record}/flight-NNN/trajectory.csv, one folder per flight")
     if args.open:
@@ -156,7 +190,16 @@ def add_gcs(sub: argparse._SubParsersAction) -> None:
     gc.add_argument(
         "--checkpoint", default="semp", help="followers' controller: shipped policy name, policy file, or 'rule'"
     )
-    gc.add_argument("--backend", default="kinematic", help="kinematic (eq. 1, default) or jsbsim (X8s, autopilots)")
+    gc.add_argument(
+        "--backend", default="kinematic",
+        help="kinematic (eq. 1, default), jsbsim (X8s, autopilots) or mavlink (the vehicles of --vehicles)",
+    )  # fmt: skip
+    gc.add_argument(
+        "--vehicles", metavar="FILE",
+        help="--backend mavlink: the vehicles.json of the squad (fwflock sitl writes one); the station flies the "
+        "leader in GUIDED, their companions the followers",
+    )  # fmt: skip
+    gc.add_argument("--signing-key", metavar="FILE", help="--backend mavlink: the vehicles' MAVLink 2 signing key")
     gc.add_argument("--followers", type=int, default=6, help="followers at the start (0..20; more join from the page)")
     gc.add_argument(
         "--time-factor", type=float, default=1.0, help="simulated seconds per second at the start: 1 2 5 10"

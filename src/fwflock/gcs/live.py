@@ -129,6 +129,9 @@ class LiveFlight:
     snapshot of the record taken under :attr:`lock`.
     """
 
+    clock_fixed: str | None = None
+    """Why the page may not pause or change the time factor (None: it may)."""
+
     def __init__(
         self,
         checkpoint: str = "semp",
@@ -313,6 +316,15 @@ class LiveFlight:
             return list(self._states), list(self._active), list(self._reward), list(self._collided)
 
     # --- what the page and the download see ------------------------------------------------------
+    def links_text(self) -> str | None:
+        """The page's one-line description of imperfect radio links, or None when they are perfect."""
+        links = self.link_cfg
+        if links is None:
+            return None
+        noise = f", noise {links.position_noise:g} m" if links.position_noise > 0 else ""
+        commands = ", commands to every follower" if links.commands else ""
+        return f"links: delay {links.delay} step(s), loss {100 * links.loss:g} %{noise}{commands}"
+
     def positions(self) -> np.ndarray:
         """``[1+N, 5]`` (x, y, psi, phi, v) now."""
         return self._states[-1]

@@ -45,7 +45,7 @@ from starlette.routing import Mount, Route, WebSocketRoute
 from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect, WebSocketState
 
-from fwflock.config import TIME_FACTORS, ConfigError, LinkConfig
+from fwflock.config import TIME_FACTORS, ConfigError
 from fwflock.gcs.access import Access, AccessMiddleware
 from fwflock.gcs.live import CONTROLLERS, LiveFlight
 from fwflock.gcs.protocol import CommandParser
@@ -55,15 +55,6 @@ FAILSAFE = SimpleNamespace(type="failsafe")
 """The engine's own command: wings level at mid airspeed (the lost-link fallback)."""
 CLOCK_COMMANDS = ("pause", "time_factor")
 """Commands that change the station's clock only; the others change the flight."""
-
-
-def _links_text(links: LinkConfig | None) -> str | None:
-    """The page's one-line description of imperfect radio links, or None when they are perfect."""
-    if links is None:
-        return None
-    noise = f", noise {links.position_noise:g} m" if links.position_noise > 0 else ""
-    commands = ", commands to every follower" if links.commands else ""
-    return f"links: delay {links.delay} step(s), loss {100 * links.loss:g} %{noise}{commands}"
 
 
 class TokenBucket:
@@ -323,6 +314,9 @@ class Station:
         if cmd.type == "release":
             self._hand_stick(None, f"page {client.id} released the stick")
             return
+        if cmd.type in CLOCK_COMMANDS and self.flight.clock_fixed is not None:
+            await self._error(client, self.flight.clock_fixed)
+            return
         await self.queue.put((client, cmd))
         self.wake.set()
 
@@ -408,7 +402,7 @@ class Station:
             prev=prev, cur=cur, ids=f.ids(), step=f.t,
             command=[round(math.degrees(float(f.command[0])), 3), round(float(f.command[1]), 3)],
             controller=f.checkpoint, controller_name=f.controller, shield=f.shield is not None,
-            shielded=list(f.shielded), links=_links_text(f.link_cfg),
+            shielded=list(f.shielded), links=f.links_text(),
             step_ms_mean=float(steps_ms.mean()), step_ms_max=float(steps_ms.max()),
         )  # fmt: skip
 

@@ -168,6 +168,42 @@ class Telemetry:
     def ready(self) -> bool:
         return None not in (self.lat, self.roll, self.yaw, self.airspeed)
 
+    def absorb(self, msg, aspd_error_scale: float) -> bool:
+        """Keep the values of a state message (GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD or
+        NAV_CONTROLLER_OUTPUT) when they are possible; an impossible one (NaN, INT32_MAX latitude, out
+        of range) is dropped and counted in :attr:`bad`. True for a valid GLOBAL_POSITION_INT,
+        ATTITUDE or VFR_HUD: a fresh state."""
+        kind = msg.get_type()
+        if kind == "GLOBAL_POSITION_INT":
+            ok = msg.lat != INT32_MAX and abs(msg.lat) <= 900_000_000 and abs(msg.lon) <= 1_800_000_000
+            if ok and not (msg.lat == 0 and msg.lon == 0):  # 0, 0: no fix
+                self.lat, self.lon, self.vn, self.ve = msg.lat * 1e-7, msg.lon * 1e-7, msg.vx / 100.0, msg.vy / 100.0
+                return True
+        elif kind == "ATTITUDE":
+            if _finite(msg.roll, msg.yaw) and abs(msg.roll) <= math.pi and abs(msg.yaw) <= 2 * math.pi:
+                self.roll, self.yaw = float(msg.roll), float(msg.yaw)
+                return True
+        elif kind == "VFR_HUD":
+            if _finite(msg.airspeed) and 0 <= msg.airspeed < 100:
+                self.airspeed = float(msg.airspeed)
+                return True
+        elif kind == "NAV_CONTROLLER_OUTPUT":
+            ok = _finite(msg.nav_roll, msg.aspd_error) and abs(msg.nav_roll) <= 90
+            if ok and abs(msg.aspd_error * aspd_error_scale) < 100:  # [m/s]
+                self.nav_roll, self.aspd_error = math.radians(msg.nav_roll), float(msg.aspd_error) * aspd_error_scale
+                return False
+        else:
+            return False
+        self.bad[kind] += 1
+        return False
+
+
+def local_state(frame: LocalFrame, t: Telemetry) -> torch.Tensor:
+    """``[6]`` (x, y, psi, phi, v, 0) in fwflock's frame from what ``t`` last received (``t.ready()``)."""
+    x, y = frame.to_xy(math.radians(t.lat), math.radians(t.lon))
+    psi = (-t.yaw + math.pi) % (2 * math.pi) - math.pi  # ArduPilot's yaw is clockwise from north
+    return torch.tensor([x, y, psi, t.roll, t.airspeed, 0.0])
+
 
 def read_swarm(path: str | Path) -> tuple[list[VehicleSpec], str | None]:
     """The vehicles of a swarm file and its signing key file, if any.
@@ -219,10 +255,12 @@ def _finite(*values: float) -> bool:
     return all(isinstance(v, int | float) and math.isfinite(v) for v in values)
 
 
-class _Link:
+class VehicleLink:
     """One vehicle's MAVLink connection and what it has sent."""
 
-    def __init__(self, spec: VehicleSpec, index: int, key: bytes | None, tlog, clock: Callable[[], float]) -> None:
+    def __init__(
+        self, spec: VehicleSpec, index: int, key: bytes | None, tlog, component: int = COMPANION_COMPONENT
+    ) -> None:
         os.environ.setdefault("MAVLINK20", "1")  # before pymavlink's first import: MAVLink 2 framing
         from pymavlink import mavutil
 
@@ -231,7 +269,7 @@ class _Link:
             self.conn = mavutil.mavlink_connection(
                 spec.conn,
                 source_system=(spec.sysid if spec.role == "follower" else None) or 255,
-                source_component=COMPANION_COMPONENT,
+                source_component=component,
                 dialect="ardupilotmega",
                 autoreconnect=False,
             )
@@ -240,7 +278,7 @@ class _Link:
         self.mav = self.conn.mav
         if key is not None:
             self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=None)
-        self.tlog, self.clock = tlog, clock
+        self.tlog = tlog
         self.mav.set_send_callback(self._log_sent)
         self.t = Telemetry(sysid=spec.sysid)
         self.rejected = 0  # frames dropped: unsigned, wrongly signed or corrupt
@@ -280,6 +318,20 @@ class _Link:
             out.append(msg)
         return out
 
+    def request_streams(self, sysid: int, compid: int, hz: float) -> None:
+        """Ask the vehicle for its state messages at ``hz`` (MAV_CMD_SET_MESSAGE_INTERVAL, interval in
+        microseconds; its COMMAND_ACK is not awaited: at worst the rates stay the vehicle's; 0: ask nothing)."""
+        from pymavlink import mavutil
+
+        if hz <= 0:
+            return
+        m = mavutil.mavlink
+        for msg_id in (m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, m.MAVLINK_MSG_ID_ATTITUDE, m.MAVLINK_MSG_ID_VFR_HUD,
+                       m.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT):  # fmt: skip
+            self.mav.command_long_send(
+                sysid, compid, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0
+            )
+
     def close(self) -> None:
         with contextlib.suppress(OSError):
             self.conn.close()
@@ -314,10 +366,10 @@ class Companion:
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
         self.tlog = open(self.out / "follow.tlog", "wb")  # noqa: SIM115 - the run's logs stay open until close()
-        self.links: list[_Link] = []
+        self.links: list[VehicleLink] = []
         try:
             for i, s in enumerate(specs):
-                self.links.append(_Link(s, i, key, self.tlog, self.now))
+                self.links.append(VehicleLink(s, i, key, self.tlog))
         except ConfigError:
             self.close()
             raise
@@ -354,7 +406,7 @@ class Companion:
         return (self.clock_ms or 0) / 1000.0
 
     # --- receiving -------------------------------------------------------------------------
-    def _handle(self, link: _Link, msg) -> None:
+    def _handle(self, link: VehicleLink, msg) -> None:
         t, kind = link.t, msg.get_type()
         src, comp = msg.get_srcSystem(), msg.get_srcComponent()
         if kind == "HEARTBEAT":
@@ -370,7 +422,7 @@ class Companion:
                 return
             if not link.asked_streams:  # its first HEARTBEAT, its system id known beforehand (--swarm) or not
                 link.asked_streams = True
-                self._request_streams(link, src, comp)
+                link.request_streams(src, comp, self.cfg.stream_hz)
             t.compid = comp
             if msg.type != mavutil.mavlink.MAV_TYPE_FIXED_WING:
                 raise ConfigError(
@@ -389,36 +441,12 @@ class Companion:
         if kind == "COMMAND_ACK":
             self._ack(link, msg)
             return
-        if kind == "GLOBAL_POSITION_INT":
-            ok = msg.lat != INT32_MAX and abs(msg.lat) <= 900_000_000 and abs(msg.lon) <= 1_800_000_000
-            ok = ok and not (msg.lat == 0 and msg.lon == 0)  # no fix
-            if not ok:
-                t.bad[kind] += 1
-                return
-            t.lat, t.lon, t.vn, t.ve = msg.lat * 1e-7, msg.lon * 1e-7, msg.vx / 100.0, msg.vy / 100.0
-            if link is self.leader and self.frame is None:
+        if t.absorb(msg, self.cfg.aspd_error_scale):
+            if kind == "GLOBAL_POSITION_INT" and link is self.leader and self.frame is None:
                 self.frame = LocalFrame(t.lat, t.lon)  # the origin at the leader's first fix
             self._tick(link, msg)
-        elif kind == "ATTITUDE":
-            if not (_finite(msg.roll, msg.yaw) and abs(msg.roll) <= math.pi and abs(msg.yaw) <= 2 * math.pi):
-                t.bad[kind] += 1
-                return
-            t.roll, t.yaw = float(msg.roll), float(msg.yaw)
-            self._tick(link, msg)
-        elif kind == "VFR_HUD":
-            if not (_finite(msg.airspeed) and 0 <= msg.airspeed < 100):
-                t.bad[kind] += 1
-                return
-            t.airspeed = float(msg.airspeed)
-            self._tick(link, msg)
-        elif kind == "NAV_CONTROLLER_OUTPUT":
-            ok = _finite(msg.nav_roll, msg.aspd_error) and abs(msg.nav_roll) <= 90
-            if not (ok and abs(msg.aspd_error * self.cfg.aspd_error_scale) < 100):  # [m/s]
-                t.bad[kind] += 1
-                return
-            t.nav_roll, t.aspd_error = math.radians(msg.nav_roll), float(msg.aspd_error) * self.cfg.aspd_error_scale
 
-    def _tick(self, link: _Link, msg) -> None:
+    def _tick(self, link: VehicleLink, msg) -> None:
         """A valid state message: stamp it, and advance the leader clock."""
         boot_ms = getattr(msg, "time_boot_ms", None)  # VFR_HUD has none
         if link is self.leader:
@@ -432,28 +460,13 @@ class Companion:
         link.t.rx_wall, link.t.rx_clock = time.monotonic(), self.now()
 
     # --- commands --------------------------------------------------------------------------
-    def _request_streams(self, link: _Link, sysid: int, compid: int) -> None:
-        """Ask the vehicle for its state messages at ``stream_hz`` (MAV_CMD_SET_MESSAGE_INTERVAL,
-        interval in microseconds; its COMMAND_ACK is not awaited: at worst the rates stay the vehicle's)."""
-        from pymavlink import mavutil
-
-        if self.cfg.stream_hz <= 0:
-            return
-        m = mavutil.mavlink
-        interval = 1e6 / self.cfg.stream_hz
-        for msg_id in (m.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, m.MAVLINK_MSG_ID_ATTITUDE, m.MAVLINK_MSG_ID_VFR_HUD,
-                       m.MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT):  # fmt: skip
-            link.conn.mav.command_long_send(
-                sysid, compid, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, interval, 0, 0, 0, 0, 0
-            )
-
-    def _command(self, link: _Link, command: int, params: list[float], tries: int = 0) -> None:
+    def _command(self, link: VehicleLink, command: int, params: list[float], tries: int = 0) -> None:
         t = link.t
         link.conn.mav.command_long_send(t.sysid, t.compid, command, tries, *params)
         self.pending[(link.index, command)] = [params, time.monotonic(), tries + 1]
         self.commands[command] += 1
 
-    def _ack(self, link: _Link, msg) -> None:
+    def _ack(self, link: VehicleLink, msg) -> None:
         from pymavlink import mavutil
 
         entry = self.pending.pop((link.index, msg.command), None)
@@ -486,7 +499,7 @@ class Companion:
             else:
                 del self.pending[(index, command)]  # it left GUIDED: the command no longer holds
 
-    def _fly(self, link: _Link, phi_d: float, v_d: float) -> None:
+    def _fly(self, link: VehicleLink, phi_d: float, v_d: float) -> None:
         """Send roll (SET_ATTITUDE_TARGET) and, when it changed, airspeed (MAV_CMD_DO_CHANGE_SPEED)."""
         from pymavlink import mavutil
 
@@ -528,19 +541,16 @@ class Companion:
                         self._command(link, m.MAV_CMD_DO_SET_MODE, [flag, GUIDED, 0, 0, 0, 0, 0])
 
     # --- deciding --------------------------------------------------------------------------
-    def _age(self, link: _Link) -> float:
+    def _age(self, link: VehicleLink) -> float:
         """Seconds since ``link``'s last valid state message: wall clock or leader clock, the larger."""
         t = link.t
         if t.rx_wall is None:
             return math.inf
         return max(time.monotonic() - t.rx_wall, self.now() - t.rx_clock)
 
-    def _state(self, link: _Link) -> torch.Tensor:
+    def _state(self, link: VehicleLink) -> torch.Tensor:
         """``[6]`` (x, y, psi, phi, v, 0) in fwflock's frame, as last received."""
-        t = link.t
-        x, y = self.frame.to_xy(math.radians(t.lat), math.radians(t.lon))
-        psi = (-t.yaw + math.pi) % (2 * math.pi) - math.pi  # ArduPilot's yaw is clockwise from north
-        return torch.tensor([x, y, psi, t.roll, t.airspeed, 0.0])
+        return local_state(self.frame, link.t)
 
     def _reckon(self, state: torch.Tensor, age: float) -> torch.Tensor:
         """``state`` carried forward ``round(age / dt)`` decision steps under eq. (1), roll and airspeed held."""
@@ -699,7 +709,10 @@ __all__ = [
     "GUIDED",
     "Companion",
     "FollowConfig",
+    "Telemetry",
+    "VehicleLink",
     "VehicleSpec",
+    "local_state",
     "read_swarm",
     "specs_from_args",
 ]

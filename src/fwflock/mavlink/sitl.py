@@ -1,12 +1,16 @@
 """``fwflock sitl``: a squad of JSBSim X8s that speak MAVLink, for a companion and a ground station.
 
-System id 1 is the leader, flown in AUTO by the ``fwflock highfi`` program (its roll schedule and
-random airspeed changes, :func:`fwflock.highfi.flight.leader_setpoints`); system ids 2..N+1 are
-the followers, spawned where ``fwflock highfi`` spawns them and started in GUIDED, flying straight
-at their spawn airspeed until commanded (after GUIDED_TIMEOUT without a SET_ATTITUDE_TARGET they
-loiter, as ArduPlane does; see :mod:`fwflock.mavlink.vehicle`). All vehicles step in one loop at
-JSBSim's rate, ``speedup`` times real time, from the moment every vehicle's companion endpoint has
-heard from a client (``SitlConfig.wait``; until then the clock stands at 0).
+System id 1 is the leader. With ``SitlConfig.leader = "program"`` (the default) it flies in AUTO the
+``fwflock highfi`` program (its roll schedule and random airspeed changes,
+:func:`fwflock.highfi.flight.leader_setpoints`); with ``"guided"`` it starts in GUIDED like the
+followers, for a person to fly it from a ground station (``fwflock gcs --backend mavlink``, or any
+that sends SET_ATTITUDE_TARGET). System ids 2..N+1 are the followers, spawned where ``fwflock
+highfi`` spawns them and started in GUIDED, flying straight at their spawn airspeed until commanded
+(after GUIDED_TIMEOUT without a SET_ATTITUDE_TARGET they loiter, as ArduPlane does; see
+:mod:`fwflock.mavlink.vehicle`). All vehicles step in one loop at JSBSim's rate, ``speedup`` times
+real time, from the moment every vehicle's companion endpoint (and, with a guided leader, the
+leader's ground-station endpoint) has heard from a client (``SitlConfig.wait``; until then the clock
+stands at 0).
 
 Ports: vehicle ``s`` (system id) listens on ``base_port + 2 (s - 1)`` for its companion and on the
 next port for a ground station; the client side connects with ``udpout:127.0.0.1:PORT`` and must
@@ -62,6 +66,8 @@ from pathlib import Path
 from fwflock.config import ConfigError, HighFiConfig, ScenarioConfig, SimConfig
 
 SAMPLE_PERIOD = 0.1  # seconds of simulated time between rows of trajectory.csv
+LEADERS = ("program", "guided")
+"""Who flies the leader (:attr:`SitlConfig.leader`)."""
 
 
 @dataclass(frozen=True)
@@ -83,12 +89,17 @@ class SitlConfig:
     wait: bool = True
     """Hold the clock at 0 until every vehicle's companion endpoint has heard from a client, as
     ArduPilot's SITL waits for its first connection (``--no-wait``: fly at once)."""
+    leader: str = "program"
+    """Who flies the leader: ``program`` (AUTO, the ``fwflock highfi`` program) or ``guided`` (GUIDED, a
+    ground station's SET_ATTITUDE_TARGET; ``--leader``)."""
 
     def __post_init__(self) -> None:
         if not 1 <= self.followers <= 10:
             raise ConfigError(f"--followers must be in 1..10 (got {self.followers})")
         if not (math.isfinite(self.speedup) and self.speedup > 0):
             raise ConfigError(f"--speedup must be > 0 (got {self.speedup})")
+        if self.leader not in LEADERS:
+            raise ConfigError(f"--leader must be one of {', '.join(LEADERS)} (got {self.leader!r})")
         if not (math.isfinite(self.duration) and 0 < self.duration <= 86_400):
             raise ConfigError(f"--duration must be in (0, 86400] s (got {self.duration})")
         last = self.base_port + 2 * (self.followers + 1) - 1
@@ -169,8 +180,9 @@ def build_squad(cfg: SitlConfig, hf: HighFiConfig, signing_key: bytes | None, si
             )  # fmt: skip
             urls = [f"udpin:{cfg.host}:{p}" for p in cfg.ports(i + 1)]
             params = VehicleParams(airspeed_cruise=float(s[4]) if i else VehicleParams().airspeed_cruise)
-            v = SimVehicle(x8, i + 1, urls, "AUTO" if i == 0 else "GUIDED", params, signing_key)
-            if i == 0:
+            program = i == 0 and cfg.leader == "program"
+            v = SimVehicle(x8, i + 1, urls, "AUTO" if program else "GUIDED", params, signing_key)
+            if program:
                 v.program = lambda t, sp=lead_sp, dt=sim.dt: tuple(map(float, sp[min(int(t / dt), len(sp) - 1)]))
             vehicles.append(v)
     except BaseException:
@@ -194,7 +206,7 @@ def run_sitl(
 
     out = Path(out)
     sim = SimConfig()
-    vehicles, frame, lead_sp = build_squad(cfg, hf, signing_key, sim)
+    vehicles, frame, _ = build_squad(cfg, hf, signing_key, sim)
     try:
         rows = []
         for v in vehicles:
@@ -210,7 +222,7 @@ def run_sitl(
         for r, v in zip(rows, vehicles, strict=True):
             ep = r["endpoints"]
             log(f"vehicle {v.sysid} {r['role']:8s} {v.mode_name:6s} companion {ep['companion']}  gcs {ep['gcs']}")
-        summary = _fly(cfg, vehicles, out, command, sim, lead_sp, log)
+        summary = _fly(cfg, vehicles, out, command, sim, log)
     finally:
         for v in vehicles:
             v.close()
@@ -218,21 +230,33 @@ def run_sitl(
     return summary
 
 
-def _wait_for_companions(vehicles: list, log) -> None:
-    """Return once every vehicle's companion endpoint (its first) has received a valid message; the
-    vehicles answer what arrives meanwhile, and their clocks stand still."""
-    waiting = [v for v in vehicles if not v.endpoints[0].heard]
-    if waiting:
-        log(f"waiting for a companion on vehicles {', '.join(str(v.sysid) for v in waiting)} "
+def _wait_for_clients(vehicles: list, guided_leader: bool, log) -> None:
+    """Return once every vehicle's companion endpoint (its first) has received a valid message, and
+    with a guided leader its ground-station endpoint too. Meanwhile the clocks stand still, and the
+    vehicles answer what arrives and send a HEARTBEAT every second of wall time (so that a station
+    sees them and their modes), but no state."""
+    waiting = [(v, 0) for v in vehicles] + ([(vehicles[0], 1)] if guided_leader else [])
+    waiting = [(v, e) for v, e in waiting if not v.endpoints[e].heard]
+    companions = [str(v.sysid) for v, e in waiting if e == 0]
+    if companions:
+        log(f"waiting for a companion on vehicles {', '.join(companions)} "
             "(the clock starts when each has heard from one; --no-wait starts at once)")  # fmt: skip
+    if any(e == 1 for _, e in waiting):
+        log("waiting for a ground station on the leader's gcs endpoint, to fly it (--leader guided)")
+    beat = -math.inf
     while waiting:
         for v in vehicles:
             v.receive()
-        waiting = [v for v in waiting if not v.endpoints[0].heard]
+        if time.monotonic() - beat >= 1.0:
+            beat = time.monotonic()
+            for v in vehicles:
+                for ep in v.endpoints:
+                    v.send(ep.conn, "HEARTBEAT")
+        waiting = [(v, e) for v, e in waiting if not v.endpoints[e].heard]
         time.sleep(0.01)
 
 
-def _fly(cfg: SitlConfig, vehicles: list, out: Path, command: str, sim: SimConfig, lead_sp, log=print) -> dict:
+def _fly(cfg: SitlConfig, vehicles: list, out: Path, command: str, sim: SimConfig, log=print) -> dict:
     from fwflock.outputs import write_text
 
     dt = vehicles[0].x8.fdm.get_delta_t()
@@ -241,12 +265,12 @@ def _fly(cfg: SitlConfig, vehicles: list, out: Path, command: str, sim: SimConfi
     lines = ["t,sysid,x,y,psi,phi,v,altitude,mode,nav_roll"]
     t0 = time.perf_counter()
     closest = {"all": math.inf, "followers": math.inf}  # [m]
-    samples: list = []  # [T+1][1+N] states at each decision step
+    samples: list = []  # at each decision step: every vehicle's state, and the leader's setpoints
     per_decision = max(1, round(sim.dt / dt))
     interrupted = False
     try:
         if cfg.wait:
-            _wait_for_companions(vehicles, log)
+            _wait_for_clients(vehicles, cfg.leader == "guided", log)
         t0 = time.perf_counter()
         _loop(cfg, vehicles, steps, every, dt, lines, t0, closest, samples, per_decision)
     except KeyboardInterrupt:  # Ctrl-C ends a flight early; what was flown is still written
@@ -261,14 +285,15 @@ def _fly(cfg: SitlConfig, vehicles: list, out: Path, command: str, sim: SimConfi
         "speedup_achieved": flown / wall if wall > 0 else math.inf,
         "min_distance": closest["all"] if math.isfinite(closest["all"]) else None,
         "min_follower_distance": closest["followers"] if math.isfinite(closest["followers"]) else None,
-        "score": _score(samples, lead_sp),
+        "score": _score(samples),
         "vehicles": {str(v.sysid): {"mode": v.mode_name, "counts": dict(v.counts)} for v in vehicles},
     }
 
 
-def _score(samples: list, lead_sp) -> dict | None:
+def _score(samples: list) -> dict | None:
     """The flight scored as ``fwflock highfi`` scores one (:func:`fwflock.highfi.flight.score_flight`,
-    :func:`fwflock.eval.squad.flight_summary`: the states once per decision step); None if too short."""
+    :func:`fwflock.eval.squad.flight_summary`: the states and the leader's setpoints once per decision
+    step); None if too short."""
     import numpy as np
 
     from fwflock.eval.squad import flight_summary
@@ -276,7 +301,8 @@ def _score(samples: list, lead_sp) -> dict | None:
 
     if len(samples) < 2:
         return None
-    return flight_summary(score_flight(np.array(samples)[..., :5], lead_sp))
+    states, leader = zip(*samples, strict=True)
+    return flight_summary(score_flight(np.array(states)[..., :5], np.array(leader)))
 
 
 def _loop(
@@ -289,7 +315,7 @@ def _loop(
         if k % per_decision == 0 or k % every == 0:
             states = [v.x8.state() for v in vehicles]
         if k % per_decision == 0:
-            samples.append(states)
+            samples.append((states, vehicles[0].setpoints()))
         if k % every == 0:
             for v, s in zip(vehicles, states, strict=True):
                 lines.append(

@@ -353,7 +353,7 @@ class SimVehicle:
             name = self._message_name(p[0])
             if name is None:
                 return mav.MAV_RESULT_DENIED
-            self._send(ep.conn, name)
+            self.send(ep.conn, name)
             return mav.MAV_RESULT_ACCEPTED
         return mav.MAV_RESULT_UNSUPPORTED
 
@@ -413,10 +413,11 @@ class SimVehicle:
         for ep in self.endpoints:
             for name, period in ep.period.items():
                 if now >= ep.due.get(name, 0.0) - 1e-9:
-                    self._send(ep.conn, name)
+                    self.send(ep.conn, name)
                     ep.due[name] = now + period
 
-    def _send(self, conn, name: str) -> None:
+    def send(self, conn, name: str) -> None:
+        """Send one message ``name`` of :data:`STREAM_RATES` on ``conn`` now."""
         mav, f = self.mavlink, self.x8.fdm
         boot_ms = int(self.time * 1000) & 0xFFFFFFFF
         psi_deg = f["attitude/psi-deg"] % 360.0

@@ -76,6 +76,8 @@ function onHello(h) {
   fillSelect($("controller"), h.controllers.map((c) => [c, c]));
   makeCharts(h);
   trails.clear();
+  // On a MAVLink squad the companions fly the followers and the vehicles keep their own clock.
+  for (const el of document.querySelectorAll(".sim-only")) el.hidden = h.backend === "mavlink";
 }
 
 // Options built as elements, never as HTML: the names come from the server.
