@@ -84,6 +84,8 @@ def _cmd_gcs(args: argparse.Namespace) -> int:
 
     mavlink = args.backend == "mavlink"
     if mavlink:
+        if args.shield or not link_config(args).perfect:
+            raise ConfigError("--backend mavlink: the shield and the links are the companions' (fwflock follow)")
         speedup = _mavlink_speedup(args)
     elif args.vehicles is not None or args.signing_key is not None:
         raise ConfigError(f"{'--vehicles' if args.vehicles else '--signing-key'} is for --backend mavlink")

@@ -23,6 +23,7 @@ runs at the vehicles' ``speedup``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
@@ -107,6 +108,7 @@ class MavlinkFlight(LiveFlight):
         if doc.get("signing") and key is None:
             raise ConfigError(f"--vehicles {vehicles}: the vehicles sign their messages: give --signing-key FILE")
         self.source = str(vehicles)
+        cfg = dataclasses.replace(cfg, followers=0, max_followers=max(1, len(rows) - 1))  # a slot per follower
         self.cfg, self.seed, self.highfi = cfg, 0, None
         self.world, self.policy_sim, self.reward_cfg = SimConfig(), SimConfig(), RewardConfig()
         self.controller, self.checkpoint = "flown by their companions", "mavlink"
