@@ -19,7 +19,14 @@ mavutil = pytest.importorskip("pymavlink.mavutil")
 
 from fwflock.config import SimConfig  # noqa: E402
 from fwflock.eval.follower import follower_actor  # noqa: E402
-from fwflock.mavlink.companion import ATTITUDE_MASK, GUIDED, Companion, FollowConfig, VehicleSpec  # noqa: E402
+from fwflock.mavlink.companion import (  # noqa: E402
+    ATTITUDE_MASK,
+    GUIDED,
+    Companion,
+    FollowConfig,
+    VehicleSpec,
+    specs_from_args,
+)
 from fwflock.mavlink.sitl import free_ports  # noqa: E402
 
 M = mavutil.mavlink
@@ -30,13 +37,20 @@ LAT0, LON0 = 47.0, 8.0
 class FakeVehicle:
     """A scripted vehicle: position ``north``, ``east`` [m] from (LAT0, LON0), heading north, ``mode``."""
 
-    def __init__(self, sysid, north=0.0, east=0.0, mode=GUIDED, mav_type=M.MAV_TYPE_FIXED_WING, key=None):
-        self.port = free_ports()
-        self.conn = mavutil.mavlink_connection(
-            f"udpin:127.0.0.1:{self.port}", source_system=sysid, source_component=1, dialect="ardupilotmega"
-        )
-        if key is not None:
-            self.conn.setup_signing(key, sign_outgoing=True)
+    def __init__(self, sysid, north=0.0, east=0.0, mode=GUIDED, mav_type=M.MAV_TYPE_FIXED_WING, key=None, hub=None):
+        self.riders: list[FakeVehicle] = []  # other vehicles on this one's link (a shared link, by system id)
+        if hub is None:
+            self.port = free_ports()
+            self.conn = mavutil.mavlink_connection(
+                f"udpin:127.0.0.1:{self.port}", source_system=sysid, source_component=1, dialect="ardupilotmega"
+            )
+            if key is not None:
+                self.conn.setup_signing(key, sign_outgoing=True)
+            self.mav = self.conn.mav
+        else:  # on ``hub``'s link, with an encoder of its own; the hub's thread runs it
+            self.port, self.conn = hub.port, hub.conn
+            self.mav = type(self.conn.mav)(self.conn, srcSystem=sysid, srcComponent=1)
+            hub.riders.append(self)
         self.sysid, self.north, self.east, self.mode, self.mav_type = sysid, north, east, mode, mav_type
         self.silent = False
         self.nav_roll, self.aspd_error = 0.0, 0.0  # deg; cm/s, as ArduPlane sends it
@@ -46,8 +60,9 @@ class FakeVehicle:
         self.lock = threading.Lock()
         self.stop = threading.Event()
         self.t0 = time.monotonic()
-        self.thread = threading.Thread(target=self._loop, daemon=True)
-        self.thread.start()
+        self.thread = threading.Thread(target=self._loop, daemon=True) if hub is None else None
+        if self.thread is not None:
+            self.thread.start()
 
     @property
     def conn_string(self) -> str:
@@ -69,7 +84,7 @@ class FakeVehicle:
                     and m.command == M.MAV_CMD_SET_MESSAGE_INTERVAL}  # fmt: skip
 
     def _send_state(self, k: int) -> None:
-        mav = self.conn.mav
+        mav = self.mav
         boot = int((time.monotonic() - self.t0) * SPEEDUP * 1000)
         lat = LAT0 + self.north / 111_195.0
         lon = LON0 + self.east / (111_195.0 * math.cos(math.radians(LAT0)))
@@ -84,25 +99,31 @@ class FakeVehicle:
     def _loop(self) -> None:
         k = 0
         while not self.stop.is_set():
+            on_link = [self, *self.riders]  # riders may board after the thread started
             while (msg := self.conn.recv_msg()) is not None:
                 if msg.get_type() == "BAD_DATA":
                     continue
-                with self.lock:
-                    self.received.append(msg)
-                self.heard = True
-                if msg.get_type() == "COMMAND_LONG":
-                    self.conn.mav.command_ack_send(msg.command, M.MAV_RESULT_ACCEPTED)
-            if not self.silent and self.heard:  # udpin: it can answer once the companion spoke
-                if k % 10 == 0:
-                    self.conn.mav.heartbeat_send(self.mav_type, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 1, self.mode, 4)
-                self._send_state(k)
+                to = getattr(msg, "target_system", 0)
+                for v in on_link:
+                    if to in (0, v.sysid):  # addressed to it, or to everyone
+                        with v.lock:
+                            v.received.append(msg)
+                        if msg.get_type() == "COMMAND_LONG":
+                            v.mav.command_ack_send(msg.command, M.MAV_RESULT_ACCEPTED)
+                    v.heard = True
+            for v in on_link:
+                if not v.silent and v.heard:  # udpin: it can answer once the companion spoke
+                    if k % 10 == 0:
+                        v.mav.heartbeat_send(v.mav_type, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 1, v.mode, 4)
+                    v._send_state(k)
             k += 1
             time.sleep(0.02)
 
     def close(self) -> None:
-        self.stop.set()
-        self.thread.join(2)
-        self.conn.close()
+        if self.thread is not None:  # a rider's link closes with its hub
+            self.stop.set()
+            self.thread.join(2)
+            self.conn.close()
 
 
 @pytest.fixture
@@ -297,12 +318,35 @@ def test_signing_drops_unsigned_vehicles_and_signs_its_commands(tmp_path, squad)
     try:
         # the signed follower accepts only signed frames: its commands prove the signature
         assert wait(lambda: len(follower.got("SET_ATTITUDE_TARGET")) >= 2)
-        assert wait(lambda: comp.links[2].rejected >= 10)
+        assert wait(lambda: comp.links[2].channel.rejected >= 10)
     finally:
         done.set()
         thread.join(3)
     assert comp.links[2].t.sysid is None and not stranger.got("SET_ATTITUDE_TARGET")
     assert all(m._signed for m in follower.got("SET_ATTITUDE_TARGET"))
+
+
+def test_one_shared_link_carries_the_leader_and_the_follower_told_apart_by_system_id(tmp_path, squad):
+    leader = squad(1)
+    follower = squad(2, north=-20.0, east=-60.0, hub=leader)  # on the leader's link, as behind a router
+    actor, sim, _, _ = follower_actor("rule")
+    link = leader.conn_string
+    specs = specs_from_args(f"2@{link}", f"1@{link}", [])
+    comp = Companion(specs, actor, sim, tmp_path / "out", cfg=FollowConfig(end_timeout=1.0))
+    assert len(comp.channels) == 1 and len(comp.links) == 2
+    done = threading.Event()
+    thread = threading.Thread(target=lambda: comp.run(stop=done.is_set), daemon=True)
+    thread.start()
+    try:
+        assert wait(lambda: len(follower.got("SET_ATTITUDE_TARGET")) >= 2)
+    finally:
+        done.set()
+        thread.join(3)
+    sent = follower.got("SET_ATTITUDE_TARGET")
+    assert all(m.target_system == 2 and m.get_srcSystem() == 2 and m.get_srcComponent() == 191 for m in sent)
+    assert not leader.got("SET_ATTITUDE_TARGET")  # the leader is read, never commanded
+    assert comp.links[0].t.ready() and comp.links[1].t.ready()  # each vehicle's own telemetry
+    assert comp.links[1].t.lat < comp.links[0].t.lat  # the follower's position, not the leader's
 
 
 def _main(argv, capsys):
@@ -335,6 +379,8 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
             (["--self", peer], "--leader"),
             (["--self", peer, "--leader", peer, "--leader-timeout", "0"], "--leader-timeout"),
             (["--swarm", str(tmp_path / "none.toml")], "cannot read"),
+            (["--self", peer, "--leader", peer], "carries 2 vehicles: give each its system id"),
+            (["--self", f"0@{peer}", "--leader", peer], "--self must be CONN or SYSID@CONN with SYSID in 1..255"),
         ]
         for args, what in cases:
             code, err = _main(["follow", *args, *out], capsys)

@@ -54,12 +54,14 @@ def add_follow(sub: argparse._SubParsersAction) -> None:
         "follow", help="companion: fly ArduPlane followers in GUIDED over MAVLink behind a leader (one per follower)"
     )
     p.add_argument(
-        "--self", dest="self_conn", metavar="CONN", help="this follower's MAVLink connection (pymavlink string)"
-    )
-    p.add_argument("--leader", metavar="CONN", help="the leader's MAVLink connection")
+        "--self", dest="self_conn", metavar="CONN",
+        help="this follower's MAVLink connection (pymavlink string); SYSID@CONN for a vehicle on a shared link",
+    )  # fmt: skip
+    p.add_argument("--leader", metavar="CONN", help="the leader's MAVLink connection (or SYSID@CONN)")
     p.add_argument(
-        "--peer", action="append", default=[], metavar="CONN", help="another follower's connection (repeatable)"
-    )
+        "--peer", action="append", default=[], metavar="CONN",
+        help="another follower's connection, or SYSID@CONN (repeatable)",
+    )  # fmt: skip
     p.add_argument(
         "--swarm", metavar="FILE", help="a swarm TOML ([[vehicle]] sysid, role, companion): fly every follower"
     )

@@ -38,7 +38,7 @@ from fwflock.config import ConfigError, GcsConfig, RewardConfig, SimConfig
 from fwflock.gcs.live import LiveFlight, _plain
 from fwflock.gcs.record import Recorder
 from fwflock.highfi.uav import LocalFrame
-from fwflock.mavlink.companion import ATTITUDE_MASK, GUIDED, VehicleLink, VehicleSpec, local_state
+from fwflock.mavlink.companion import ATTITUDE_MASK, GUIDED, VehicleLink, VehicleSpec, local_state, open_links
 from fwflock.mdp.observation import observe
 from fwflock.mdp.reward import compute_reward
 from fwflock.sim.kinematics import STATE_DIM
@@ -120,15 +120,13 @@ class MavlinkFlight(LiveFlight):
         self.lock = threading.Lock()
         origin = doc.get("origin") or {}
         self.frame = LocalFrame(origin["lat"], origin["lon"]) if {"lat", "lon"} <= set(origin) else None
-        self.links: list[VehicleLink] = []
-        try:
-            for i, r in enumerate(rows):
-                name = f"{r['role']} {r['sysid']}"
-                spec = VehicleSpec(r["endpoints"]["gcs"], "leader" if i == 0 else "peer", r["sysid"], name)
-                self.links.append(VehicleLink(spec, i, key, None, GCS_COMPONENT))
-        except ConfigError:
-            self.close()
-            raise
+        specs = [
+            VehicleSpec(r["endpoints"]["gcs"], "leader" if i == 0 else "peer", r["sysid"], f"{r['role']} {r['sysid']}")
+            for i, r in enumerate(rows)
+        ]
+        self.channels, self.links = open_links(specs, key, None, GCS_COMPONENT)
+        for link in self.links:
+            link.who = "gcs"
         self.leader, self.fleet = self.links[0], self.links[1:]
         self.asked: set[int] = set()
         self.not_fixed_wing: set[int] = set()
@@ -159,10 +157,9 @@ class MavlinkFlight(LiveFlight):
         from pymavlink import mavutil
 
         self._heartbeat()
-        for link in self.links:
-            t = link.t
-            for msg in link.poll():
-                kind, src = msg.get_type(), msg.get_srcSystem()
+        for channel in self.channels:
+            for link, msg in channel.poll():
+                t, kind, src = link.t, msg.get_type(), msg.get_srcSystem()
                 if src != t.sysid:
                     continue
                 if kind == "HEARTBEAT":
@@ -333,8 +330,8 @@ class MavlinkFlight(LiveFlight):
         self.close()
 
     def close(self) -> None:
-        for link in self.links:
-            link.close()
+        for channel in self.channels:
+            channel.close()
 
 
 __all__ = ["MavlinkFlight", "read_vehicles"]

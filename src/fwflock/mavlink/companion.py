@@ -255,40 +255,104 @@ def _finite(*values: float) -> bool:
     return all(isinstance(v, int | float) and math.isfinite(v) for v in values)
 
 
-class VehicleLink:
-    """One vehicle's MAVLink connection and what it has sent."""
+class Channel:
+    """One MAVLink connection and the vehicles it carries: one, or several told apart by system id (a
+    shared link: a telemetry mesh, or a router such as mavlink-router or MAVProxy that merges them)."""
 
-    def __init__(
-        self, spec: VehicleSpec, index: int, key: bytes | None, tlog, component: int = COMPANION_COMPONENT
-    ) -> None:
+    def __init__(self, conn: str, name: str, key: bytes | None, source: tuple[int, int]) -> None:
         os.environ.setdefault("MAVLINK20", "1")  # before pymavlink's first import: MAVLink 2 framing
         from pymavlink import mavutil
 
-        self.spec, self.index, self.name = spec, index, spec.name or f"{spec.role} {index}"
+        self.url = conn
         try:
             self.conn = mavutil.mavlink_connection(
-                spec.conn,
-                source_system=(spec.sysid if spec.role == "follower" else None) or 255,
-                source_component=component,
-                dialect="ardupilotmega",
+                conn, source_system=source[0], source_component=source[1], dialect="ardupilotmega",
                 autoreconnect=False,
-            )
+            )  # fmt: skip
         except Exception as e:  # pymavlink raises what its transports raise
-            raise ConfigError(f"{self.name}: cannot open {spec.conn!r} ({type(e).__name__}: {e})") from None
-        self.mav = self.conn.mav
+            raise ConfigError(f"{name}: cannot open {conn!r} ({type(e).__name__}: {e})") from None
         if key is not None:
             self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=None)
-        self.tlog = tlog
-        self.mav.set_send_callback(self._log_sent)
-        self.t = Telemetry(sysid=spec.sysid)
+        self.links: list[VehicleLink] = []
         self.rejected = 0  # frames dropped: unsigned, wrongly signed or corrupt
+
+    def poll(self) -> list[tuple[VehicleLink, object]]:
+        """The messages waiting, each with the vehicle it is for (on a shared link: by its source system
+        id; others are dropped), bad frames counted and dropped."""
+        out = []
+        by_sysid = {link.spec.sysid: link for link in self.links}
+        for _ in range(1000):  # a bounded drain per loop: one flooding link cannot starve the others
+            try:
+                msg = self.conn.recv_msg()
+            except (OSError, ValueError) as e:
+                self.links[0].say_once("link", f"receive error ({type(e).__name__}: {e})")
+                break
+            if msg is None:
+                break
+            if msg.get_type() == "BAD_DATA":
+                self.rejected += 1
+                continue
+            link = self.links[0] if len(self.links) == 1 else by_sysid.get(msg.get_srcSystem())
+            if link is None:
+                continue
+            msg.read_at = time.perf_counter()  # the start of a decision's latency
+            link.log(msg)
+            out.append((link, msg))
+        return out
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.conn.close()
+
+
+def open_links(
+    specs: list[VehicleSpec], key: bytes | None, tlog, component: int = COMPANION_COMPONENT
+) -> tuple[list[Channel], list[VehicleLink]]:
+    """A :class:`VehicleLink` per vehicle of ``specs``, on one :class:`Channel` per distinct connection
+    string; vehicles that share one must each have their system id."""
+    channels: dict[str, Channel] = {}
+    links: list[VehicleLink] = []
+    try:
+        for i, spec in enumerate(specs):
+            name = spec.name or f"{spec.role} {i}"
+            shared = [s for s in specs if s.conn == spec.conn]
+            if len(shared) > 1 and any(s.sysid is None for s in shared):
+                raise ConfigError(
+                    f"{spec.conn} carries {len(shared)} vehicles: give each its system id (SYSID@CONN, or sysid in "
+                    "the swarm file)"
+                )
+            if spec.conn not in channels:
+                own = spec.sysid if spec.role == "follower" else None
+                channels[spec.conn] = Channel(spec.conn, name, key, (own or 255, component))
+            links.append(VehicleLink(spec, i, channels[spec.conn], tlog, component))
+    except ConfigError:
+        for ch in channels.values():
+            ch.close()
+        raise
+    return list(channels.values()), links
+
+
+class VehicleLink:
+    """One vehicle on a :class:`Channel`: what it has sent, and a MAVLink encoder of its own on the
+    channel's connection (its own source ids and sequence, the channel's signing)."""
+
+    def __init__(self, spec: VehicleSpec, index: int, channel: Channel, tlog, component: int) -> None:
+        self.spec, self.index, self.name = spec, index, spec.name or f"{spec.role} {index}"
+        self.channel = channel
+        channel.links.append(self)
+        conn = channel.conn
+        own = spec.sysid if spec.role == "follower" else None
+        self.mav = type(conn.mav)(conn, srcSystem=own or 255, srcComponent=component)
+        self.mav.signing = conn.mav.signing  # one signing state (key, timestamp) per connection
+        self.tlog = tlog
+        self.mav.set_send_callback(self.log)
+        self.t = Telemetry(sysid=spec.sysid)
         self.asked_streams = False  # SET_MESSAGE_INTERVAL sent
         self.said: dict[str, str] = {}
+        self.who = "follow"  # the command that speaks in :meth:`say_once`
 
-    def _log_sent(self, msg) -> None:
-        self._log(msg)
-
-    def _log(self, msg) -> None:
+    def log(self, msg) -> None:
+        """Append ``msg`` (received or sent) to the ``.tlog``, if any."""
         if self.tlog is not None:
             usec = int(time.time() * 1e6) & ~3
             self.tlog.write(struct.pack(">Q", usec) + bytes(msg.get_msgbuf()))
@@ -297,26 +361,7 @@ class VehicleLink:
         """Print ``line`` when it differs from the last one said on ``topic``."""
         if self.said.get(topic) != line:
             self.said[topic] = line
-            print(f"follow: {self.name}: {line}", flush=True)
-
-    def poll(self) -> list:
-        """The messages waiting, bad frames counted and dropped."""
-        out = []
-        for _ in range(1000):  # a bounded drain per loop: one flooding link cannot starve the others
-            try:
-                msg = self.conn.recv_msg()
-            except (OSError, ValueError) as e:
-                self.say_once("link", f"receive error ({type(e).__name__}: {e})")
-                break
-            if msg is None:
-                break
-            if msg.get_type() == "BAD_DATA":
-                self.rejected += 1
-                continue
-            msg.read_at = time.perf_counter()  # the start of a decision's latency
-            self._log(msg)
-            out.append(msg)
-        return out
+            print(f"{self.who}: {self.name}: {line}", flush=True)
 
     def request_streams(self, sysid: int, compid: int, hz: float) -> None:
         """Ask the vehicle for its state messages at ``hz`` (MAV_CMD_SET_MESSAGE_INTERVAL, interval in
@@ -331,10 +376,6 @@ class VehicleLink:
             self.mav.command_long_send(
                 sysid, compid, m.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz, 0, 0, 0, 0, 0
             )
-
-    def close(self) -> None:
-        with contextlib.suppress(OSError):
-            self.conn.close()
 
 
 class Companion:
@@ -366,10 +407,10 @@ class Companion:
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
         self.tlog = open(self.out / "follow.tlog", "wb")  # noqa: SIM115 - the run's logs stay open until close()
+        self.channels: list[Channel] = []
         self.links: list[VehicleLink] = []
         try:
-            for i, s in enumerate(specs):
-                self.links.append(VehicleLink(s, i, key, self.tlog))
+            self.channels, self.links = open_links(specs, key, self.tlog)
         except ConfigError:
             self.close()
             raise
@@ -462,7 +503,7 @@ class Companion:
     # --- commands --------------------------------------------------------------------------
     def _command(self, link: VehicleLink, command: int, params: list[float], tries: int = 0) -> None:
         t = link.t
-        link.conn.mav.command_long_send(t.sysid, t.compid, command, tries, *params)
+        link.mav.command_long_send(t.sysid, t.compid, command, tries, *params)
         self.pending[(link.index, command)] = [params, time.monotonic(), tries + 1]
         self.commands[command] += 1
 
@@ -505,7 +546,7 @@ class Companion:
 
         t = link.t
         c, s = math.cos(phi_d / 2), math.sin(phi_d / 2)  # roll phi_d, pitch 0, yaw 0
-        link.conn.mav.set_attitude_target_send(
+        link.mav.set_attitude_target_send(
             (self.clock_ms or 0) & 0xFFFFFFFF, t.sysid, t.compid, ATTITUDE_MASK, [c, s, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0
         )
         self.commands["SET_ATTITUDE_TARGET"] += 1
@@ -527,7 +568,7 @@ class Companion:
             if link.spec.role != "follower" and own is not None:
                 link.mav.srcSystem = own  # to the leader and peers it speaks as (the first) own vehicle's companion
             with contextlib.suppress(OSError):  # udpin before the vehicle spoke has nowhere to send yet
-                link.conn.mav.heartbeat_send(
+                link.mav.heartbeat_send(
                     m.MAV_TYPE_ONBOARD_CONTROLLER, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE
                 )
         if self.take_guided:
@@ -644,8 +685,8 @@ class Companion:
         try:
             while stop is None or not stop():
                 got = False
-                for link in self.links:
-                    for msg in link.poll():
+                for channel in self.channels:
+                    for link, msg in channel.poll():
                         got = True
                         self._handle(link, msg)
                 lead = self.leader
@@ -673,7 +714,7 @@ class Companion:
 
     def summary(self) -> None:
         bad = sum((link.t.bad for link in self.links), Counter())
-        rejected = sum(link.rejected for link in self.links)
+        rejected = sum(ch.rejected for ch in self.channels)
         print(
             f"follow: {self.step} decisions, {self.commands['SET_ATTITUDE_TARGET']} roll commands, "
             f"{sum(self.acked.values())} commands acknowledged; {sum(bad.values())} impossible values ignored"
@@ -691,28 +732,40 @@ class Companion:
         for f in (getattr(self, "csv", None), getattr(self, "decisions", None), self.tlog):
             if f is not None and not f.closed:
                 f.close()
-        for link in self.links:
-            link.close()
+        for channel in self.channels:
+            channel.close()
+
+
+def _spec(arg: str, role: str, name: str, flag: str) -> VehicleSpec:
+    """``CONN`` or ``SYSID@CONN`` (a vehicle on a shared link, told apart by its system id)."""
+    sysid, at, conn = arg.partition("@")
+    if not at:
+        return VehicleSpec(arg, role, name=name)
+    if not (sysid.isdigit() and 1 <= int(sysid) <= 255 and conn):
+        raise ConfigError(f"{flag} must be CONN or SYSID@CONN with SYSID in 1..255 (got {arg!r})")
+    return VehicleSpec(conn, role, int(sysid), name=name)
 
 
 def specs_from_args(self_conn: str, leader: str, peers: list[str]) -> list[VehicleSpec]:
-    """The vehicles of ``--self``/``--leader``/``--peer``."""
+    """The vehicles of ``--self``/``--leader``/``--peer``, each ``CONN`` or ``SYSID@CONN``."""
     return [
-        VehicleSpec(leader, "leader", name="leader"),
-        VehicleSpec(self_conn, "follower", name="self"),
-        *(VehicleSpec(p, "peer", name=f"peer {k + 1}") for k, p in enumerate(peers)),
+        _spec(leader, "leader", "leader", "--leader"),
+        _spec(self_conn, "follower", "self", "--self"),
+        *(_spec(p, "peer", f"peer {k + 1}", "--peer") for k, p in enumerate(peers)),
     ]
 
 
 __all__ = [
     "ATTITUDE_MASK",
     "GUIDED",
+    "Channel",
     "Companion",
     "FollowConfig",
     "Telemetry",
     "VehicleLink",
     "VehicleSpec",
     "local_state",
+    "open_links",
     "read_swarm",
     "specs_from_args",
 ]
