@@ -492,12 +492,12 @@ class Companion:
         boot_ms = getattr(msg, "time_boot_ms", None)  # VFR_HUD has none
         if link is self.leader:
             self.leader_read_at = getattr(msg, "read_at", self.leader_read_at)
-        if link is self.leader and boot_ms is not None:
-            if self.clock_ms is not None and boot_ms < self.clock_ms - 5000:  # the leader rebooted
-                self.next_ms = None
-            self.clock_ms = boot_ms if self.clock_ms is None else max(boot_ms, self.clock_ms)
-            if self.next_ms is None or boot_ms < self.next_ms - 2 * self.sim.dt * 1000:
-                self.next_ms = boot_ms
+            if boot_ms is not None:
+                if self.clock_ms is not None and boot_ms < self.clock_ms - 5000:  # the leader rebooted
+                    self.next_ms = None
+                self.clock_ms = boot_ms if self.clock_ms is None else max(boot_ms, self.clock_ms)
+                if self.next_ms is None or boot_ms < self.next_ms - 2 * self.sim.dt * 1000:
+                    self.next_ms = boot_ms
         link.t.rx_wall, link.t.rx_clock = time.monotonic(), self.now()
 
     # --- commands --------------------------------------------------------------------------
@@ -723,10 +723,12 @@ class Companion:
             flush=True,
         )
         if self.latencies:
-            ms = sorted(1000 * x for x in self.latencies)
-            p99 = ms[min(len(ms) - 1, math.ceil(0.99 * len(ms)) - 1)]
+            import numpy as np
+
+            ms = 1000 * np.array(self.latencies)
             print(f"follow: latency from the leader's telemetry read to a roll command sent: median "
-                  f"{ms[len(ms) // 2]:.1f} ms, p99 {p99:.1f} ms over {len(ms)} commands", flush=True)  # fmt: skip
+                  f"{np.median(ms):.1f} ms, p99 {np.percentile(ms, 99):.1f} ms over {ms.size} commands",
+                  flush=True)  # fmt: skip
 
     def close(self) -> None:
         for f in (getattr(self, "csv", None), getattr(self, "decisions", None), self.tlog):
