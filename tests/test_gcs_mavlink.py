@@ -148,3 +148,33 @@ def test_cli_mavlink_backend_bad_input_is_one_line(tmp_path, capsys, monkeypatch
         assert needle in err and len(err.splitlines()) == 1, (args, err)
     assert main(["gcs", "--vehicles", str(files["nobody"]), "--no-record"]) == 2
     assert "--vehicles is for --backend mavlink" in capsys.readouterr().err
+
+
+def test_the_page_flies_the_mavlink_leader_in_a_real_browser(sitl):
+    """Browser, station, MAVLink, JSBSim and back: the stick's roll shows in the leader's telemetry."""
+    pytest.importorskip("playwright", reason="needs Playwright: pip install 'fwflock[gcs,dev]'")
+    from playwright.sync_api import sync_playwright
+
+    from fwflock.gcs.uvicorn_host import BackgroundServer, chromium_path
+
+    if chromium_path() is None:
+        pytest.skip("needs a Chromium; none found (apt-get install chromium)")
+    flight = MavlinkFlight(sitl("guided"), _config())
+    with BackgroundServer(flight) as server, sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=chromium_path(), args=["--no-sandbox"])
+        page = browser.new_page(viewport={"width": 1200, "height": 800})
+        errors = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(server.url)
+        page.wait_for_function("() => window.gcs && window.gcs.last && window.gcs.last.followers.length === 2")
+        assert "MAVLink: leader in GUIDED" in page.inner_text("#squad")
+        for hidden in ("#join", "#reset", "#pause", "#time-factor", "#controller"):
+            assert not page.is_visible(hidden), hidden
+        page.locator("#map").click()
+        for _ in range(3):
+            page.keyboard.press("ArrowRight")  # 5 degrees each
+        page.wait_for_function("() => window.gcs.last.command[0] === 15")
+        page.wait_for_function("() => window.gcs.last.leader[3] > 12 * Math.PI / 180", timeout=20_000)
+        browser.close()
+    assert not errors, errors
+    assert flight.sent["SET_ATTITUDE_TARGET"] > 0

@@ -246,6 +246,7 @@ def test_sitl_bad_input_is_one_line(tmp_path, capsys):
             ["--base-port", str(base), "--signing-key", str(short_key)],
             ["--base-port", str(base), "--followers", "0"],
             ["--base-port", str(base), "--followers", "11"],
+            ["--base-port", str(base), "--leader", "pilot"],
         ]
         for extra in cases:
             code = main(["sitl", "--followers", "1", "--duration", "1", *extra, "--out", str(tmp_path / "o")])
