@@ -246,12 +246,14 @@ def test_sitl_bad_input_is_one_line(tmp_path, capsys):
             ["--base-port", str(base), "--signing-key", str(short_key)],
             ["--base-port", str(base), "--followers", "0"],
             ["--base-port", str(base), "--followers", "11"],
-            ["--base-port", str(base), "--leader", "pilot"],
         ]
         for extra in cases:
             code = main(["sitl", "--followers", "1", "--duration", "1", *extra, "--out", str(tmp_path / "o")])
             err = capsys.readouterr().err
             assert code == 2 and len(err.strip().splitlines()) == 1, (extra, err)
+        code = main(["sitl", "--leader", "pilot", "--base-port", str(base + 2), "--out", str(tmp_path / "o")])
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and err == "fwflock: error: --leader must be one of program, guided (got 'pilot')", err
         assert not (tmp_path / "o").exists()
     finally:
         holder.close()
