@@ -38,7 +38,7 @@ from fwflock.config import ConfigError, GcsConfig, RewardConfig, SimConfig
 from fwflock.gcs.live import LiveFlight, _plain
 from fwflock.gcs.record import Recorder
 from fwflock.highfi.uav import LocalFrame
-from fwflock.mavlink.companion import ATTITUDE_MASK, GUIDED, VehicleLink, VehicleSpec, local_state, open_links
+from fwflock.mavlink.companion import GUIDED, VehicleLink, VehicleSpec, local_state, open_links
 from fwflock.mdp.observation import observe
 from fwflock.mdp.reward import compute_reward
 from fwflock.sim.kinematics import STATE_DIM
@@ -145,11 +145,8 @@ class MavlinkFlight(LiveFlight):
         if now - self.last_beat < 1.0:
             return
         self.last_beat = now
-        m = mavutil.mavlink
         for link in self.links:
-            try:
-                link.mav.heartbeat_send(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE)
-            except OSError:
+            if not link.heartbeat(mavutil.mavlink.MAV_TYPE_GCS):
                 link.say_once("link", "cannot send (is the vehicle's endpoint up?)")
 
     def poll(self) -> None:
@@ -233,10 +230,7 @@ class MavlinkFlight(LiveFlight):
         if not self.leader_guided:
             return
         phi_d, v_d = (float(x) for x in self.command)
-        c, s = math.cos(phi_d / 2), math.sin(phi_d / 2)  # roll phi_d, pitch 0, yaw 0
-        boot_ms = int(1000 * self.t * self.world.dt) & 0xFFFFFFFF
-        q = [c, s, 0.0, 0.0]
-        self.leader.mav.set_attitude_target_send(boot_ms, t.sysid, t.compid, ATTITUDE_MASK, q, 0.0, 0.0, 0.0, 0.0)
+        self.leader.send_roll(phi_d, int(1000 * self.t * self.world.dt))
         self.sent["SET_ATTITUDE_TARGET"] += 1
         if self.speed is None or abs(self.speed[0] - v_d) > 1e-6:
             self.speed = [v_d, 0, False]

@@ -259,16 +259,15 @@ class Channel:
     """One MAVLink connection and the vehicles it carries: one, or several told apart by system id (a
     shared link: a telemetry mesh, or a router such as mavlink-router or MAVProxy that merges them)."""
 
-    def __init__(self, conn: str, name: str, key: bytes | None, source: tuple[int, int]) -> None:
+    def __init__(self, conn: str, name: str, key: bytes | None, component: int) -> None:
         os.environ.setdefault("MAVLINK20", "1")  # before pymavlink's first import: MAVLink 2 framing
         from pymavlink import mavutil
 
         self.url = conn
         try:
             self.conn = mavutil.mavlink_connection(
-                conn, source_system=source[0], source_component=source[1], dialect="ardupilotmega",
-                autoreconnect=False,
-            )  # fmt: skip
+                conn, source_system=255, source_component=component, dialect="ardupilotmega", autoreconnect=False
+            )  # each vehicle on it sends with its own encoder (VehicleLink.mav)
         except Exception as e:  # pymavlink raises what its transports raise
             raise ConfigError(f"{name}: cannot open {conn!r} ({type(e).__name__}: {e})") from None
         if key is not None:
@@ -322,8 +321,7 @@ def open_links(
                     "the swarm file)"
                 )
             if spec.conn not in channels:
-                own = spec.sysid if spec.role == "follower" else None
-                channels[spec.conn] = Channel(spec.conn, name, key, (own or 255, component))
+                channels[spec.conn] = Channel(spec.conn, name, key, component)
             links.append(VehicleLink(spec, i, channels[spec.conn], tlog, component))
     except ConfigError:
         for ch in channels.values():
@@ -362,6 +360,27 @@ class VehicleLink:
         if self.said.get(topic) != line:
             self.said[topic] = line
             print(f"{self.who}: {self.name}: {line}", flush=True)
+
+    def heartbeat(self, mav_type: int) -> bool:
+        """Send a HEARTBEAT as a ``mav_type`` node that is no autopilot; False if it could not leave (a
+        ``udpin:`` link before the vehicle spoke has nowhere to send yet)."""
+        from pymavlink import mavutil
+
+        m = mavutil.mavlink
+        try:
+            self.mav.heartbeat_send(mav_type, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE)
+        except OSError:
+            return False
+        return True
+
+    def send_roll(self, phi_d: float, boot_ms: int) -> None:
+        """Command the roll ``phi_d`` [rad] in GUIDED: SET_ATTITUDE_TARGET with q = (roll phi_d, pitch 0,
+        yaw 0) and :data:`ATTITUDE_MASK` (roll only)."""
+        t = self.t
+        c, s = math.cos(phi_d / 2), math.sin(phi_d / 2)
+        self.mav.set_attitude_target_send(
+            boot_ms & 0xFFFFFFFF, t.sysid, t.compid, ATTITUDE_MASK, [c, s, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0
+        )
 
     def request_streams(self, sysid: int, compid: int, hz: float) -> None:
         """Ask the vehicle for its state messages at ``hz`` (MAV_CMD_SET_MESSAGE_INTERVAL, interval in
@@ -544,11 +563,7 @@ class Companion:
         """Send roll (SET_ATTITUDE_TARGET) and, when it changed, airspeed (MAV_CMD_DO_CHANGE_SPEED)."""
         from pymavlink import mavutil
 
-        t = link.t
-        c, s = math.cos(phi_d / 2), math.sin(phi_d / 2)  # roll phi_d, pitch 0, yaw 0
-        link.mav.set_attitude_target_send(
-            (self.clock_ms or 0) & 0xFFFFFFFF, t.sysid, t.compid, ATTITUDE_MASK, [c, s, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0
-        )
+        link.send_roll(phi_d, self.clock_ms or 0)
         self.commands["SET_ATTITUDE_TARGET"] += 1
         last = self.sent_speed.get(link.index)
         if last is None or abs(v_d - last) >= max(self.cfg.speed_step, 1e-9):
@@ -567,10 +582,7 @@ class Companion:
         for link in self.links:
             if link.spec.role != "follower" and own is not None:
                 link.mav.srcSystem = own  # to the leader and peers it speaks as (the first) own vehicle's companion
-            with contextlib.suppress(OSError):  # udpin before the vehicle spoke has nowhere to send yet
-                link.mav.heartbeat_send(
-                    m.MAV_TYPE_ONBOARD_CONTROLLER, m.MAV_AUTOPILOT_INVALID, 0, 0, m.MAV_STATE_ACTIVE
-                )
+            link.heartbeat(m.MAV_TYPE_ONBOARD_CONTROLLER)
         if self.take_guided:
             for link in self.flown:
                 t = link.t
