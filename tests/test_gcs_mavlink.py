@@ -34,7 +34,8 @@ def sitl(tmp_path):
         out = tmp_path / f"sitl-{leader}"
         base = free_ports("127.0.0.1", 2 * (followers + 1))
         cmd = [sys.executable, "-m", "fwflock.cli", "sitl", "--followers", str(followers), "--speedup", str(SPEEDUP),
-               "--duration", str(duration), "--leader", leader, "--no-wait", "--base-port", str(base), "--out", str(out)]  # fmt: skip
+               "--duration", str(duration), "--leader", leader, "--no-wait", "--base-port", str(base),
+               "--out", str(out)]  # fmt: skip
         procs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
         until = time.monotonic() + 60
         while not (out / "vehicles.json").exists():

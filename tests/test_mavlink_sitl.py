@@ -364,3 +364,35 @@ def test_mavproxy_connects_and_sees_the_mode_and_position(tmp_path):
     assert positions and positions[-1].get_srcSystem() == 2
     lat0, lon0 = math.degrees(LocalFrame().lat0), math.degrees(LocalFrame().lon0)
     assert abs(positions[-1].lat * 1e-7 - lat0) < 0.01 and abs(positions[-1].lon * 1e-7 - lon0) < 0.01
+
+
+def test_the_hub_carries_every_vehicle_and_routes_commands_by_system_id():
+    from fwflock.config import HighFiConfig
+    from fwflock.mavlink.sitl import SitlConfig, build_squad
+
+    cfg = SitlConfig(followers=2, base_port=free_port(7), hub=True)
+    vehicles, _, _ = build_squad(cfg, HighFiConfig(followers=2), None)
+    c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{cfg.hub_port}", source_system=255, dialect="ardupilotmega")
+    try:
+        c.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+        def run(seconds: float) -> list:
+            got = []
+            for _ in range(round(seconds / vehicles[0].x8.fdm.get_delta_t())):
+                for v in vehicles:
+                    v.step()
+                while (m := c.recv_msg()) is not None:
+                    got.append(m)
+            return got
+
+        beats = {m.get_srcSystem(): m.custom_mode for m in run(1.5) if m.get_type() == "HEARTBEAT"}
+        assert beats == {1: MODES["AUTO"], 2: MODES["GUIDED"], 3: MODES["GUIDED"]}  # one link, three vehicles
+        r = math.radians(-20)
+        c.mav.set_attitude_target_send(0, 3, 1, ROLL_ONLY, [math.cos(r / 2), math.sin(r / 2), 0, 0], 0, 0, 0, 0.5)
+        run(0.5)
+        assert vehicles[2].forced_roll == pytest.approx(r) and vehicles[1].forced_roll == 0.0  # only vehicle 3
+        assert vehicles[2].x8.state()[3] < math.radians(-5)
+    finally:
+        c.close()
+        for v in vehicles:
+            v.close()

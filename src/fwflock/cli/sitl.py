@@ -19,7 +19,7 @@ def _cmd_sitl(args: argparse.Namespace) -> int:
 
     cfg = SitlConfig(
         followers=args.followers, speedup=args.speedup, duration=args.duration,
-        base_port=args.base_port, seed=args.seed, wait=args.wait, leader=args.leader,
+        base_port=args.base_port, seed=args.seed, wait=args.wait, leader=args.leader, hub=args.hub,
     )  # fmt: skip
     if not 0 <= args.wind_speed <= 15:
         raise ConfigError(f"--wind-speed must be in [0, 15] m/s (got {args.wind_speed})")
@@ -71,6 +71,10 @@ def add_sitl(sub: argparse._SubParsersAction) -> None:
         "--leader", default="program",
         help="who flies the leader: program (AUTO, the highfi program; default) or guided (GUIDED, flown from a "
         "ground station such as fwflock gcs --backend mavlink)",
+    )  # fmt: skip
+    p.add_argument(
+        "--hub", action="store_true",
+        help="also one endpoint that carries every vehicle, as a router does (the port after the vehicles')",
     )  # fmt: skip
     p.add_argument("--out", default="runs/sitl", help="output folder (vehicles.json, swarm.toml, trajectory)")
     p.set_defaults(func=_cmd_sitl)

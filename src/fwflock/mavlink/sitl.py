@@ -14,7 +14,10 @@ stands at 0).
 
 Ports: vehicle ``s`` (system id) listens on ``base_port + 2 (s - 1)`` for its companion and on the
 next port for a ground station; the client side connects with ``udpout:127.0.0.1:PORT`` and must
-send first (a HEARTBEAT).
+send first (a HEARTBEAT). Each endpoint answers every client that has spoken to it, so one
+companion process per follower works as well as one ``--swarm`` process. With ``SitlConfig.hub``,
+the port after the vehicles' carries them all (:mod:`fwflock.mavlink.hub`, ``endpoints.hub`` in
+``vehicles.json``).
 
 Files written to the output folder, before the flight starts:
 
@@ -92,6 +95,9 @@ class SitlConfig:
     leader: str = "program"
     """Who flies the leader: ``program`` (AUTO, the ``fwflock highfi`` program) or ``guided`` (GUIDED, a
     ground station's SET_ATTITUDE_TARGET; ``--leader``)."""
+    hub: bool = False
+    """Also offer one endpoint that carries every vehicle (:class:`~fwflock.mavlink.hub.Hub`), on the
+    port after the vehicles' own (``--hub``)."""
 
     def __post_init__(self) -> None:
         if not 1 <= self.followers <= 10:
@@ -102,7 +108,7 @@ class SitlConfig:
             raise ConfigError(f"--leader must be one of {', '.join(LEADERS)} (got {self.leader!r})")
         if not (math.isfinite(self.duration) and 0 < self.duration <= 86_400):
             raise ConfigError(f"--duration must be in (0, 86400] s (got {self.duration})")
-        last = self.base_port + 2 * (self.followers + 1) - 1
+        last = self.base_port + 2 * (self.followers + 1) - 1 + int(self.hub)
         if self.base_port < 1024 or last > 65535:
             raise ConfigError(f"--base-port must leave ports {self.base_port}..{last} within 1024..65535")
 
@@ -110,6 +116,11 @@ class SitlConfig:
         """(companion, gcs) ports of vehicle ``sysid``."""
         p = self.base_port + 2 * (sysid - 1)
         return p, p + 1
+
+    @property
+    def hub_port(self) -> int | None:
+        """The hub's port (after every vehicle's own), or None without ``hub``."""
+        return self.base_port + 2 * (self.followers + 1) if self.hub else None
 
 
 def check_ports_free(host: str, ports: list[int]) -> None:
@@ -164,21 +175,26 @@ def build_squad(cfg: SitlConfig, hf: HighFiConfig, signing_key: bytes | None, si
     setpoints ``[steps, 2]`` (one row per decision step)."""
     from fwflock.highfi.flight import _initial_states, leader_setpoints
     from fwflock.highfi.uav import X8, LocalFrame
+    from fwflock.mavlink.hub import Hub
     from fwflock.mavlink.vehicle import SimVehicle, VehicleParams
 
     sim = sim or SimConfig()
-    check_ports_free(cfg.host, [p for s in range(1, cfg.followers + 2) for p in cfg.ports(s)])
+    ports = [p for s in range(1, cfg.followers + 2) for p in cfg.ports(s)]
+    check_ports_free(cfg.host, ports + ([cfg.hub_port] if cfg.hub else []))
     init = _initial_states(hf, sim, ScenarioConfig(), cfg.seed)  # [1+N, 6]
     frame = LocalFrame()
     lead_sp = leader_setpoints(hf, sim, math.ceil(cfg.duration / sim.dt) + 1, cfg.seed)  # [steps, 2]
     vehicles = []
+    hub = Hub(f"udpin:{cfg.host}:{cfg.hub_port}", signing_key) if cfg.hub else None
     try:
         for i, s in enumerate(init):
             x8 = X8(
                 frame, float(s[0]), float(s[1]), float(s[2]), float(s[4]), hf.altitude, hf.jsbsim_rate,
                 hf.wind_speed, hf.wind_from, hf.turbulence, seed=cfg.seed * 101 + i, wind_ramp=hf.wind_ramp,
             )  # fmt: skip
-            urls = [f"udpin:{cfg.host}:{p}" for p in cfg.ports(i + 1)]
+            urls: list = [f"udpin:{cfg.host}:{p}" for p in cfg.ports(i + 1)]
+            if hub is not None:
+                urls.append(hub.port(i + 1))
             params = VehicleParams(airspeed_cruise=float(s[4]) if i else VehicleParams().airspeed_cruise)
             program = i == 0 and cfg.leader == "program"
             v = SimVehicle(x8, i + 1, urls, "AUTO" if program else "GUIDED", params, signing_key)
@@ -188,6 +204,8 @@ def build_squad(cfg: SitlConfig, hf: HighFiConfig, signing_key: bytes | None, si
     except BaseException:
         for v in vehicles:
             v.close()
+        if hub is not None:
+            hub.close()
         raise
     return vehicles, frame, lead_sp
 
@@ -212,8 +230,10 @@ def run_sitl(
         for v in vehicles:
             c, g = cfg.ports(v.sysid)
             role = "leader" if v.sysid == 1 else "follower"
-            rows.append({"sysid": v.sysid, "role": role, "endpoints": {"companion": f"udpout:{cfg.host}:{c}",
-                                                                         "gcs": f"udpout:{cfg.host}:{g}"}})  # fmt: skip
+            endpoints = {"companion": f"udpout:{cfg.host}:{c}", "gcs": f"udpout:{cfg.host}:{g}"}
+            if cfg.hub:
+                endpoints["hub"] = f"udpout:{cfg.host}:{cfg.hub_port}"
+            rows.append({"sysid": v.sysid, "role": role, "endpoints": endpoints})
         origin = (math.degrees(frame.lat0), math.degrees(frame.lon0))
         doc = {"vehicles": rows, "signing": signing_key is not None, "speedup": cfg.speedup,
                "duration": cfg.duration, "seed": cfg.seed, "origin": {"lat": origin[0], "lon": origin[1]}}  # fmt: skip
@@ -222,6 +242,8 @@ def run_sitl(
         for r, v in zip(rows, vehicles, strict=True):
             ep = r["endpoints"]
             log(f"vehicle {v.sysid} {r['role']:8s} {v.mode_name:6s} companion {ep['companion']}  gcs {ep['gcs']}")
+        if cfg.hub:
+            log(f"hub udpout:{cfg.host}:{cfg.hub_port}: every vehicle on one link (SYSID@CONN for fwflock follow)")
         summary = _fly(cfg, vehicles, out, command, sim, log)
     finally:
         for v in vehicles:
@@ -230,13 +252,23 @@ def run_sitl(
     return summary
 
 
-def _wait_for_clients(vehicles: list, guided_leader: bool, log) -> None:
+def _wait_for_clients(vehicles: list, guided_leader: bool, log, hub: bool = False) -> None:
     """Return once every vehicle's companion endpoint (its first) has received a valid message, and
-    with a guided leader its ground-station endpoint too. Meanwhile the clocks stand still, and the
-    vehicles answer what arrives and send a HEARTBEAT every second of wall time (so that a station
-    sees them and their modes), but no state."""
+    with a guided leader its ground-station endpoint too. On a hub, a follower's companion counts
+    once it has sent a HEARTBEAT there (with its vehicle's system id), and the leader's once any
+    has. Meanwhile the clocks stand still, and the vehicles answer what arrives and send a
+    HEARTBEAT every second of wall time (so that a station sees them and their modes), but no state."""
+
+    def heard(v, e: int) -> bool:
+        if v.endpoints[e].heard:
+            return True
+        if e != 0 or not hub:
+            return False
+        on_hub = v.endpoints[-1].conn.hub.companions
+        return bool(on_hub) if v is vehicles[0] else v.sysid in on_hub
+
     waiting = [(v, 0) for v in vehicles] + ([(vehicles[0], 1)] if guided_leader else [])
-    waiting = [(v, e) for v, e in waiting if not v.endpoints[e].heard]
+    waiting = [(v, e) for v, e in waiting if not heard(v, e)]
     companions = [str(v.sysid) for v, e in waiting if e == 0]
     if companions:
         log(f"waiting for a companion on vehicles {', '.join(companions)} "
@@ -252,7 +284,7 @@ def _wait_for_clients(vehicles: list, guided_leader: bool, log) -> None:
             for v in vehicles:
                 for ep in v.endpoints:
                     v.send(ep.conn, "HEARTBEAT")
-        waiting = [(v, e) for v, e in waiting if not v.endpoints[e].heard]
+        waiting = [(v, e) for v, e in waiting if not heard(v, e)]
         time.sleep(0.01)
 
 
@@ -270,7 +302,7 @@ def _fly(cfg: SitlConfig, vehicles: list, out: Path, command: str, sim: SimConfi
     interrupted = False
     try:
         if cfg.wait:
-            _wait_for_clients(vehicles, cfg.leader == "guided", log)
+            _wait_for_clients(vehicles, cfg.leader == "guided", log, cfg.hub)
         t0 = time.perf_counter()
         _loop(cfg, vehicles, steps, every, dt, lines, t0, closest, samples, per_decision)
     except KeyboardInterrupt:  # Ctrl-C ends a flight early; what was flown is still written

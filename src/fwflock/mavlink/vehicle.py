@@ -170,7 +170,8 @@ class SimVehicle:
     Args:
         x8: the simulated aircraft (its altitude at creation is held).
         sysid: MAVLink system id (1..255).
-        endpoints: vehicle-side connection strings, e.g. ``["udpin:127.0.0.1:14560"]``.
+        endpoints: vehicle-side connection strings, e.g. ``["udpin:127.0.0.1:14560"]``, or ports of a
+            :class:`~fwflock.mavlink.hub.Hub` (opened and signed by the hub).
         mode: the starting mode (a name of ``MODES``).
         params: the ArduPlane parameters honoured.
         signing_key: 32 bytes: sign what is sent, refuse what is not signed with it.
@@ -180,7 +181,7 @@ class SimVehicle:
         self,
         x8: X8,
         sysid: int,
-        endpoints: Sequence[str],
+        endpoints: Sequence,
         mode: str = "GUIDED",
         params: VehicleParams | None = None,
         signing_key: bytes | None = None,
@@ -202,6 +203,9 @@ class SimVehicle:
         self.endpoints: list[_Endpoint] = []
         try:
             for url in endpoints:
+                if not isinstance(url, str):  # a hub's port
+                    self.endpoints.append(_Endpoint(url, STREAM_RATES))
+                    continue
                 conn = mavutil.mavlink_connection(
                     url, source_system=sysid, source_component=COMPONENT, dialect="ardupilotmega"
                 )
