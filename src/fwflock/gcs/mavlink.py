@@ -223,7 +223,14 @@ class MavlinkFlight(LiveFlight):
         return self.leader.t.mode == GUIDED and self.leader.index not in self.not_fixed_wing
 
     def _fly_leader(self) -> None:
-        """The operator's command to the leader, if it is in GUIDED (see the module docstring)."""
+        """The operator's command to the leader, if it is in GUIDED (see the module docstring); a link
+        that cannot send is said once, never raised (the engine flies on)."""
+        try:
+            self._command_leader()
+        except OSError as e:
+            self.leader.say_once("send", f"cannot send to the leader ({e.strerror or e})")
+
+    def _command_leader(self) -> None:
         from pymavlink import mavutil
 
         t = self.leader.t
