@@ -61,7 +61,7 @@ def _config() -> GcsConfig:
     return GcsConfig(followers=0, backend="mavlink", time_factor=float(SPEEDUP))
 
 
-def test_station_flies_a_guided_leader_and_shows_the_followers(sitl):
+def test_station_flies_a_guided_leader_and_shows_the_followers(sitl, capsys):
     flight = MavlinkFlight(sitl("guided"), _config())
     try:
         _fly(flight, 3)
@@ -83,6 +83,13 @@ def test_station_flies_a_guided_leader_and_shows_the_followers(sitl):
             flight.join()
         with pytest.raises(ConfigError, match="reset is not available"):
             flight.reset()
+
+        def broken(*args):
+            raise OSError(101, "Network is unreachable")
+
+        flight.leader.send_roll = broken
+        flight.step()  # the engine flies on
+        assert "gcs: leader 1: cannot send to the leader (Network is unreachable)" in capsys.readouterr().out
     finally:
         flight.finish()
 
