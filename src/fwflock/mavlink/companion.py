@@ -41,9 +41,10 @@ airspeed target VFR_HUD.airspeed + NAV_CONTROLLER_OUTPUT.aspd_error. ArduPlane s
 ``plane.airspeed_error * 100`` (target minus measured airspeed in cm/s, though the message says m/s;
 "incorrect units; see PR#7933" in ``GCS_MAVLINK_Plane::send_nav_controller_output``), so it is read
 with ``FollowConfig.aspd_error_scale`` = 0.01 m/s per unit. For a leader holding a setpoint that is the coming one; a
-step change reaches the followers only after the leader's controller took it, up to one telemetry
-period later, so a change is seen as in the ``"flown"`` convention. Until the leader's first
-NAV_CONTROLLER_OUTPUT its current roll and airspeed stand in.
+change reaches the followers once the leader's controller took it, within one telemetry period
+(0.1 s at ``stream_hz``), not the whole step of the ``"flown"`` convention
+(``experiments/setpoint_convention.py`` measures what a whole step would cost). Until the leader's
+first NAV_CONTROLLER_OUTPUT its current roll and airspeed stand in.
 
 Failsafes (:class:`FollowConfig`): the leader's telemetry older than ``leader_timeout`` (wall
 clock) stops all commands (ArduPlane's GUIDED_TIMEOUT then flies the guided loiter); a peer older
