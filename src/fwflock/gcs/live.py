@@ -178,24 +178,27 @@ class LiveFlight:
         self.joined_order: list[int] = []
         self.command = torch.tensor([0.0, v0])  # the operator's (phi_d [rad], v_d [m/s])
         self.flown = self.command.clone()
+        self._begin_record(self.squad.states())
+        self.shielded: list[int] = []  # the followers the shield overrode in the last step
+        self.shield_steps = 0
+        self.follower_steps = 0
+        self.radio = Links(self.link_cfg, seed=self.seed) if self.link_cfg is not None else None
+        self.flown_sp = self.squad.states()[:, [3, 4]].clone()  # what the links' intents carry
+        for _ in range(self.cfg.followers):
+            self.join()
+
+    def _begin_record(self, now: torch.Tensor) -> None:
+        """Start the record (and the recorder's new flight) at step 0 from ``now [1+N, 6]`` and :attr:`active`."""
         self.t = 0
         self.step_s: list[float] = []
-        now = self.squad.states()
         with self.lock:
             self._states, self._active = [now[:, :5].numpy()], [self.active.numpy().copy()]
             self._reward: list[np.ndarray] = []
             self._collided: list[np.ndarray] = []
             self._text: list[str] = []  # the CSV rows of every recorded step but the last (which may change)
             self._first = 0  # the step number of _states[0]
-        self.shielded: list[int] = []  # the followers the shield overrode in the last step
-        self.shield_steps = 0
-        self.follower_steps = 0
-        self.radio = Links(self.link_cfg, seed=self.seed) if self.link_cfg is not None else None
-        self.flown_sp = self.squad.states()[:, [3, 4]].clone()  # what the links' intents carry
         if self.recorder is not None:
             self.recorder.start()
-        for _ in range(self.cfg.followers):
-            self.join()
 
     def finish(self) -> None:
         """End the recorded flight on disk: its last step, then ``summary.json`` (no-op without a recorder)."""
@@ -287,8 +290,12 @@ class LiveFlight:
         present = torch.cat((torch.ones(1, dtype=torch.bool), self.active))
         self.squad.advance(setpoints, present)
         self.flown_sp = setpoints
-        new = self.squad.states()
         self.flown = self.command.clone()
+        self._end_step(self.squad.states(), t0)
+
+    def _end_step(self, new: torch.Tensor, t0: float) -> None:
+        """Record the states ``new [1+N, 6]`` after a step, scored with eqs. (6)-(8), and the step's wall
+        time since ``t0`` (``time.perf_counter()``)."""
         r = compute_reward(observe(new[None, 0], self.command[None], new[None, 1:], self.active[None]), self.reward_cfg)
         self.t += 1
         self._record(new, r.total[0].numpy(), r.collided[0].numpy())

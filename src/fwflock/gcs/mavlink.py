@@ -26,12 +26,12 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import threading
 import time
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
 from fwflock.config import ConfigError, GcsConfig, RewardConfig, SimConfig
@@ -39,8 +39,6 @@ from fwflock.gcs.live import LiveFlight, _plain
 from fwflock.gcs.record import Recorder
 from fwflock.highfi.uav import LocalFrame
 from fwflock.mavlink.companion import GUIDED, VehicleLink, VehicleSpec, local_state, open_links
-from fwflock.mdp.observation import observe
-from fwflock.mdp.reward import compute_reward
 from fwflock.sim.kinematics import STATE_DIM
 
 STREAM_HZ = 5.0
@@ -115,8 +113,6 @@ class MavlinkFlight(LiveFlight):
         self.shield = self.shield_cfg = self.link_cfg = self.radio = None
         self.shielded: list[int] = []
         self.shield_steps = self.follower_steps = 0
-        import threading
-
         self.lock = threading.Lock()
         origin = doc.get("origin") or {}
         self.frame = LocalFrame(origin["lat"], origin["lon"]) if {"lat", "lon"} <= set(origin) else None
@@ -257,18 +253,10 @@ class MavlinkFlight(LiveFlight):
     # --- the station's flight ---------------------------------------------------------------
     def _start(self) -> None:
         """The record from the squad as it is now."""
-        self.t = 0
-        self.step_s: list[float] = []
         now, self.active = self._squad()
         self.joined_order = self.ids()
         self.flown = self.command.clone()
-        self._states, self._active = [now[:, :5].numpy()], [self.active.numpy().copy()]
-        self._reward: list[np.ndarray] = []
-        self._collided: list[np.ndarray] = []
-        self._text: list[str] = []
-        self._first = 0
-        if self.recorder is not None:
-            self.recorder.start()
+        self._begin_record(now)
 
     def step(self) -> None:
         """One decision step: read the links, fly the leader, record every vehicle's latest state."""
@@ -277,11 +265,7 @@ class MavlinkFlight(LiveFlight):
         self._fly_leader()
         new, self.active = self._squad()
         self.joined_order = self.ids()
-        r = compute_reward(observe(new[None, 0], self.command[None], new[None, 1:], self.active[None]), self.reward_cfg)
-        self.t += 1
-        self._record(new, r.total[0].numpy(), r.collided[0].numpy())
-        self.step_s.append(time.perf_counter() - t0)
-        del self.step_s[:-200]
+        self._end_step(new, t0)
 
     def _refuse(self, what: str) -> None:
         raise ConfigError(f"{what} is not available with --backend mavlink: the followers are flown by their "
