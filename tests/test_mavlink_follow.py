@@ -19,14 +19,8 @@ mavutil = pytest.importorskip("pymavlink.mavutil")
 
 from fwflock.config import SimConfig  # noqa: E402
 from fwflock.eval.follower import follower_actor  # noqa: E402
-from fwflock.mavlink.companion import (  # noqa: E402
-    ATTITUDE_MASK,
-    GUIDED,
-    Companion,
-    FollowConfig,
-    VehicleSpec,
-    specs_from_args,
-)
+from fwflock.mavlink.companion import Companion, FollowConfig, specs_from_args  # noqa: E402
+from fwflock.mavlink.link import ATTITUDE_MASK, GUIDED, VehicleSpec  # noqa: E402
 from fwflock.mavlink.sitl import free_ports  # noqa: E402
 
 M = mavutil.mavlink

@@ -4,12 +4,12 @@ The vehicles are those of a ``vehicles.json`` (:mod:`fwflock.mavlink.sitl` write
 ArduPlanes in that form will do). The station connects to each vehicle's ``gcs`` endpoint as a ground
 station does (system id 255, component MAV_COMP_ID_MISSIONPLANNER, a HEARTBEAT every second), asks
 for its state messages at :data:`STREAM_HZ`, and reads them as the companion does
-(:meth:`fwflock.mavlink.companion.Telemetry.absorb`: impossible values are dropped and counted). Once
+(:meth:`fwflock.mavlink.link.Telemetry.absorb`: impossible values are dropped and counted). Once
 per decision step it records every vehicle's latest state in the local frame of the vehicles' origin
 and scores the step (eqs. 6-8), as the simulated backends do.
 
 The operator's stick flies the leader through ArduPlane's GUIDED external control, as the companion
-flies a follower: the roll with SET_ATTITUDE_TARGET (:data:`~fwflock.mavlink.companion.ATTITUDE_MASK`)
+flies a follower: the roll with SET_ATTITUDE_TARGET (:data:`~fwflock.mavlink.link.ATTITUDE_MASK`)
 when the command changes and once per decision step, well inside GUIDED_TIMEOUT; the airspeed with
 MAV_CMD_DO_CHANGE_SPEED when it changes, resent each step until a COMMAND_ACK accepts it (at most
 ``SPEED_TRIES`` sends). The station commands the leader only while it reports GUIDED, and it never
@@ -38,7 +38,7 @@ from fwflock.config import ConfigError, GcsConfig, RewardConfig, SimConfig
 from fwflock.gcs.live import LiveFlight, _plain
 from fwflock.gcs.record import Recorder
 from fwflock.highfi.uav import LocalFrame
-from fwflock.mavlink.companion import GUIDED, VehicleLink, VehicleSpec, local_state, open_links
+from fwflock.mavlink.link import GUIDED, VehicleLink, VehicleSpec, local_state, open_links
 from fwflock.sim.kinematics import STATE_DIM
 
 STREAM_HZ = 5.0

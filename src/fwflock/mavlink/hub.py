@@ -6,7 +6,7 @@ stream onto one UDP port. ``fwflock sitl --hub`` offers such an endpoint beside 
 one ``udpin:`` port on which every vehicle sends with its own system id, to every client that has
 spoken (pymavlink's ``udpin`` keeps each client address), and whose incoming messages go to the
 vehicle they are addressed to (``target_system``; 0 or none: every vehicle). The companions read it
-with ``SYSID@CONN`` (:func:`fwflock.mavlink.companion.open_links`).
+with ``SYSID@CONN`` (:func:`fwflock.mavlink.link.open_links`).
 
 A vehicle's :class:`HubPort` stands in for a pymavlink connection on :class:`~fwflock.mavlink.vehicle.SimVehicle`'s
 side: ``mav`` (an encoder with the vehicle's ids, signing with the hub's key), ``recv_msg()`` and
