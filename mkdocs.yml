@@ -67,6 +67,8 @@ nav:
           - Every shipped policy: research/jsbsim-transfer.md
           - Randomized dynamics: research/dynamics-randomization.md
           - In strong wind: research/jsbsim-wind.md
+      - Fly real autopilots:
+          - The MAVLink loop: research/mavlink-loop.md
       - Shield and links:
           - On perfect links: research/shield-perfect-links.md
           - The 50-flock grid: research/links-grid.md
