@@ -166,11 +166,8 @@ class MavlinkFlight(LiveFlight):
                         self.asked.add(link.index)
                         link.request_streams(src, t.compid, STREAM_HZ)
                 elif kind == "COMMAND_ACK":
-                    if (
-                        link is self.leader
-                        and self.speed is not None
-                        and msg.command == (mavutil.mavlink.MAV_CMD_DO_CHANGE_SPEED)
-                    ):
+                    speed = msg.command == mavutil.mavlink.MAV_CMD_DO_CHANGE_SPEED
+                    if link is self.leader and self.speed is not None and speed:
                         self.speed[2] = msg.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
                         if not self.speed[2]:
                             link.say_once("speed", f"airspeed {self.speed[0]:g} m/s refused (MAV_RESULT {msg.result})")
