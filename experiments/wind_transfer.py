@@ -23,12 +23,15 @@ from fwflock.config import ConfigError, HighFiConfig, ShieldConfig
 from fwflock.highfi.run import run_batch
 
 
-def controllers(checkpoint: str) -> list[tuple[str, str, ShieldConfig | None]]:
-    """(name, checkpoint, shield) of each controller compared."""
+def controllers(checkpoint: str) -> list[tuple[str, str, str, ShieldConfig | None]]:
+    """(name, folder, checkpoint, shield) of each controller compared: the policy alone, behind the
+    default shield (ground tracks from each follower's drift), behind the shield on air tracks
+    (eq. 1 alone, ``ground=False``), and the rule controller."""
     return [
-        (checkpoint, checkpoint, None),
-        (f"{checkpoint} + shield", checkpoint, ShieldConfig()),
-        ("rule", "rule", None),
+        (checkpoint, checkpoint, checkpoint, None),
+        (f"{checkpoint} + shield", f"{checkpoint}_shield", checkpoint, ShieldConfig()),
+        (f"{checkpoint} + air-track shield", f"{checkpoint}_shield_air", checkpoint, ShieldConfig(ground=False)),
+        ("rule", "rule", "rule", None),
     ]
 
 
@@ -97,8 +100,8 @@ def main(argv: list[str] | None = None) -> int:
         for level in args.turbulence:
             HighFiConfig(turbulence=level)
         results = {}
-        for name, checkpoint, shield in controllers(args.checkpoint):
-            folder = out / name.replace(" + ", "_")
+        for name, folder, checkpoint, shield in controllers(args.checkpoint):
+            folder = out / Path(folder).name
             run_batch(
                 checkpoint, folder, cfg, seeds=args.seeds, winds=args.winds, workers=args.workers,
                 log=lambda *_: None, turbulences=args.turbulence, shield=shield, progress=True,

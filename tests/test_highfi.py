@@ -114,6 +114,17 @@ def test_wind_drifts_the_track_and_turbulence_is_seeded():
     assert calm.fdm["atmosphere/turb-north-fps"] == 0.0
 
 
+def test_an_x8_reports_the_wind_it_flies_in_as_its_drift():
+    """Ground velocity less true airspeed along the heading: the steady wind once the X8 has settled,
+    wherever it heads (a wind from the west blows east, -y in fwflock's frame); no wind, no drift."""
+    for psi in (0.0, 2.0):
+        u = X8(LocalFrame(), 0.0, 0.0, psi, 15.0, 100.0, wind_speed=8.0, wind_from=270.0, wind_ramp=5.0)
+        u.run(20.0)
+        dx, dy = u.drift()
+        assert dx == pytest.approx(0.0, abs=0.05) and dy == pytest.approx(-8.0, abs=0.05), (psi, dx, dy)
+    assert max(map(abs, _fly_x8(10.0).drift())) < 0.01
+
+
 def test_batch_reports_spread_over_seeds_and_winds(tmp_path):
     md = run_batch("rule", tmp_path / "batch", HighFiConfig(followers=2, duration=8.0), [0, 1], [0.0, 5.0], log=print)
     doc = json.loads((tmp_path / "batch" / "batch.json").read_text())

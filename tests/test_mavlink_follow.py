@@ -20,7 +20,7 @@ mavutil = pytest.importorskip("pymavlink.mavutil")
 from fwflock.config import SimConfig  # noqa: E402
 from fwflock.eval.follower import follower_actor  # noqa: E402
 from fwflock.mavlink.companion import Companion, FollowConfig, specs_from_args  # noqa: E402
-from fwflock.mavlink.link import ATTITUDE_MASK, GUIDED, VehicleSpec  # noqa: E402
+from fwflock.mavlink.link import ATTITUDE_MASK, GUIDED, Telemetry, VehicleSpec, drift  # noqa: E402
 from fwflock.mavlink.sitl import free_ports  # noqa: E402
 
 M = mavutil.mavlink
@@ -506,3 +506,13 @@ def test_exits_0_when_the_telemetry_ends_or_on_ctrl_c(tmp_path, squad, capsys):
     assert comp.run(stop=ctrl_c) == 0
     assert "interrupted" in capsys.readouterr().out and comp.csv.closed and comp.tlog.closed
     assert len((tmp_path / "out" / "trajectory.csv").read_text().splitlines()) == 1 + 2 * 2
+
+
+def test_the_drift_is_the_ground_velocity_less_the_airspeed_along_the_heading():
+    """Heading east (ArduPilot's yaw 90 deg) at 15 m/s of airspeed, the GPS 15 m/s east and 3 m/s
+    north: a 3 m/s wind to the north, +x in fwflock's frame (x north, y west)."""
+    t = Telemetry(yaw=math.pi / 2, airspeed=15.0, vn=3.0, ve=15.0)
+    dx, dy = drift(t)
+    assert dx == pytest.approx(3.0) and dy == pytest.approx(0.0, abs=1e-9)
+    t.vn, t.ve = 0.0, 10.0  # a 5 m/s head wind from the east: -y is east, so +5 in y
+    assert drift(t) == pytest.approx((0.0, 5.0), abs=1e-9)

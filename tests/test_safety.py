@@ -12,7 +12,7 @@ from fwflock.eval.evaluate import evaluate_policy
 from fwflock.mdp.env import FlockEnv
 from fwflock.mdp.observation import Observation, observe_received, others_index
 from fwflock.safety.links import Links
-from fwflock.safety.shield import Shield
+from fwflock.safety.shield import Shield, relative_drift
 
 SIM = SimConfig()
 
@@ -119,6 +119,33 @@ def test_react_doubts_the_others_coming_action_and_its_manoeuvre_is_the_best_wor
     assert takes_over == [r == "always" for r in REACTS]
     with pytest.raises(ConfigError, match=r"ShieldConfig\.react"):
         ShieldConfig(react="sometimes")
+
+
+def test_ground_tracks_see_a_gust_that_air_tracks_miss_and_a_common_wind_changes_nothing():
+    """Two followers 30 m apart on parallel air tracks: the other drifts towards the ego at 7 m/s (a
+    gust only it flies in), so their ground tracks close to 2 m at the 4 s horizon. Eq. (1) alone (no drift, zero
+    drift, or a wind common to both) predicts 30 m."""
+    beside = _pair((0.0, 30.0, 0.0, 0.0, 15.0))
+    a = torch.zeros(1, 1, 1, 2)
+    exact = Shield(SIM, ShieldConfig(drift_error=0.0))
+    air = float(exact.closest_approach(beside, a))
+    assert air == pytest.approx(30.0, abs=1e-4)
+    # One flock of two followers, heading 0.3 rad in the world; row 0 of ego 0 is slot 1.
+    psi = torch.tensor([[0.3, 0.3]])
+    common = relative_drift(torch.tensor([[[6.0, -8.0], [6.0, -8.0]]]), psi)
+    assert torch.equal(common, torch.zeros(1, 2, 1, 2))
+    assert float(exact.closest_approach(beside, a, drift=common[:, :1])) == air
+    gust = torch.tensor([[[[0.0, -7.0]]]])  # in the ego's frame: from its left (+y) towards it
+    assert float(exact.closest_approach(beside, a, drift=gust)) == pytest.approx(2.0, abs=1e-3)  # 30 - 7 * 4
+    assert float(Shield(SIM, ShieldConfig(ground=False)).closest_approach(beside, a, drift=gust)) == air
+    out, over = Shield(SIM)(beside, a[:, :, 0], drift=gust)
+    assert bool(over[0, 0]) and out[0, 0, 0] > 0  # it turns right, away (eq. 1: a positive roll turns clockwise)
+    # The drift's error grows the margin: 30 m held, less 1 m/s over the 4 s horizon.
+    assert float(Shield(SIM).closest_approach(beside, a, drift=common[:, :1])) == pytest.approx(26.0, abs=1e-4)
+    # relative_drift rotates the world difference into each ego's frame as eq. (3) rotates positions.
+    turned = relative_drift(torch.tensor([[[0.0, 0.0], [1.0, 0.0]]]), torch.tensor([[math.pi / 2, 0.0]]))
+    assert torch.allclose(turned[0, 0, 0], torch.tensor([0.0, -1.0]), atol=1e-6)
+    assert torch.allclose(turned[0, 1, 0], torch.tensor([-1.0, 0.0]), atol=1e-6)
 
 
 def test_shielded_actions_stay_in_the_box_for_random_squads():
@@ -278,6 +305,20 @@ def test_the_shield_brings_a_close_squad_to_no_collisions_at_small_cost():
     assert float(safe.reward.mean()) > float(free.reward.mean()) * 1.05  # rewards are negative: within 5 %
 
 
+def test_in_gusts_ground_tracks_keep_a_close_squad_apart_where_air_tracks_do_not():
+    """Differential gusts (2 m/s per UAV, on up to 10 m/s of wind) move each follower off its air
+    track; the shield on ground tracks (each follower's drift over the last step) sees it coming."""
+    from fwflock.eval.policy import load_policy
+
+    pol = load_policy("semp")
+    sc = ScenarioConfig(init_radius_min=20, wind_max=10.0, gust_sigma=2.0)
+    kw = dict(episodes=40, steps=120, seed=77, sim=pol.sim, scenario=sc)
+    free = float(evaluate_policy(pol.actor, 12, **kw).collision_rate.mean())
+    air = float(evaluate_policy(pol.actor, 12, shield=ShieldConfig(ground=False), **kw).collision_rate.mean())
+    ground = float(evaluate_policy(pol.actor, 12, shield=ShieldConfig(), **kw).collision_rate.mean())
+    assert ground < air / 5 and air <= free and free > 0
+
+
 def test_collision_events_are_the_pair_collisions_counted():
     from collections import Counter
 
@@ -310,6 +351,7 @@ def test_collision_events_are_the_pair_collisions_counted():
         (["--position-noise", "-2"], "LinkConfig.position_noise"),
         (["--shield", "--shield-margin", "nan"], "ShieldConfig.margin"),
         (["--shield", "--shield-horizon", "0"], "ShieldConfig.horizon"),
+        (["--shield", "--shield-drift-error", "-1"], "ShieldConfig.drift_error"),
     ],
 )
 def test_bad_link_and_shield_settings_exit_2(args, needle, capsys):

@@ -509,6 +509,11 @@ class HighFiConfig:
     wind_ramp: float = field(0.0, lo=0, hi=120, unit="s")
     """Seconds over which the steady wind rises linearly from 0 after each UAV's still-air trim (0:
     at once, which steps each UAV's airspeed by the wind's component along its heading). Ours."""
+    drift_noise: float = field(0.5, lo=0, hi=10, unit="m/s")
+    """Standard deviation, per axis and decision step, of the noise on each follower's drift as the
+    shield's ground tracks (ShieldConfig.ground) receive it: the aircraft's reported ground velocity
+    less its true airspeed along its heading, as an autopilot estimates the wind it flies in, never
+    the simulator's wind. Ours."""
     leader_roll_schedule: tuple[float, ...] = field(
         (0.0, 15.0, 0.0, -15.0, 0.0, 20.0, -10.0, 0.0), lo=-30, hi=30, unit="deg"
     )
@@ -553,6 +558,17 @@ class ShieldConfig:
     changed its roll and airspeed setpoints by up to ``age`` actions since, so the prediction flies
     it with each of this many roll changes evenly over [-age a_r, age a_r] times as many airspeed
     changes over [-age a_v, age a_v], and keeps the closest (1: it holds, as with fresh states)."""
+
+    ground: bool = field(True)
+    """Predict ground tracks where the caller knows each follower's drift (its ground velocity less its
+    air velocity: the wind it flies in, which an autopilot estimates, as ArduPilot's WIND message
+    does): each other follower then also moves by its drift less the ego's, held over the horizon. A
+    wind common to the squad cancels in that difference; what is left is the turbulence each UAV
+    meets on its own. Off, or without drift (the kinematic model in calm air), the prediction is
+    eq. (1) alone."""
+    drift_error: float = field(1.0, lo=0, hi=10, unit="m/s")
+    """With drift (``ground``), the error allowed for holding it over the horizon: a sample t seconds
+    ahead must keep ``margin + drift_error * t`` [m/s]."""
 
     react: str = field("fallback", choices=REACTS)
     """Whether the prediction also doubts the others' coming action, which no link can carry (each

@@ -135,6 +135,15 @@ def add_shield(p: argparse.ArgumentParser, links: bool = False, switch: bool = T
         help="doubt the others' coming action in the manoeuvre (fallback), also in taking over (always), "
         "or not (off); see ShieldConfig.react",
     )  # fmt: skip
+    p.add_argument(
+        "--shield-ground", action=argparse.BooleanOptionalAction, default=d.ground,
+        help="predict ground tracks from each follower's drift where it is known (default: on; "
+        "--no-shield-ground: eq. (1) alone)",
+    )  # fmt: skip
+    p.add_argument(
+        "--shield-drift-error", type=float, default=d.drift_error,
+        help="with ground tracks, margin added per second ahead for the drift's error [m/s]",
+    )  # fmt: skip
     if links:
         add_links(p)
 
@@ -173,6 +182,8 @@ def shield_config(args: argparse.Namespace):
         horizon=args.shield_horizon,
         stale_margin=args.shield_stale_margin,
         react=args.shield_react,
+        ground=args.shield_ground,
+        drift_error=args.shield_drift_error,
     )
     return cfg if getattr(args, "shield", True) else None
 

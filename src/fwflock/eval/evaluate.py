@@ -29,7 +29,8 @@ from fwflock.config import ConfigError, LinkConfig, RewardConfig, ScenarioConfig
 from fwflock.eval.rollout import Controller, zero_controller
 from fwflock.mdp.env import FlockEnv
 from fwflock.safety.links import Links
-from fwflock.safety.shield import Shield
+from fwflock.safety.shield import Shield, relative_drift
+from fwflock.sim.kinematics import PSI
 
 
 class EvalResult(NamedTuple):
@@ -155,7 +156,11 @@ def evaluate_policy(
             a = act(obs)
             over = None
             if guard is not None:
-                a, over = guard(obs, a, None if radio is None else radio.others_age())
+                drift = None
+                if env.flock.windy:  # ground tracks from the wind each follower flew in over the last step
+                    fl = env.flock
+                    drift = relative_drift(fl.flown_wind[:, 1:], fl.state[:, 1:, PSI])
+                a, over = guard(obs, a, None if radio is None else radio.others_age(), drift)
                 shielded += over.to(f64).sum(1)
             before = env.flock.state[:, 1:, :2].clone() if events is not None else None
             age = radio.age.clone() if events is not None and radio is not None else None

@@ -32,9 +32,9 @@ from fwflock.gcs.record import Recorder
 from fwflock.mdp.observation import observe
 from fwflock.mdp.reward import compute_reward
 from fwflock.safety.links import Links
-from fwflock.safety.shield import Shield
+from fwflock.safety.shield import Shield, relative_drift
 from fwflock.sim.flock import spawn_followers
-from fwflock.sim.kinematics import STATE_DIM, FixedWingKinematics, action_bounds, action_to_setpoint
+from fwflock.sim.kinematics import PSI, STATE_DIM, FixedWingKinematics, action_bounds, action_to_setpoint
 
 CONTROLLERS = ("semp", "cnnmp", "lstm", "sa", "rule")
 """Follower controllers the page can switch between: the shipped policies and the rule controller."""
@@ -66,6 +66,10 @@ class KinematicSquad:
     def states(self) -> torch.Tensor:
         return self.state.clone()
 
+    def drift(self) -> torch.Tensor:
+        """``[1+slots, 2]`` the wind each UAV flies in: none here (the paper's calm model)."""
+        return torch.zeros(self.state.shape[0], 2)
+
 
 class JSBSimSquad:
     """An X8 in JSBSim with its autopilot per present slot (:class:`~fwflock.highfi.uav.X8`)."""
@@ -78,6 +82,7 @@ class JSBSimSquad:
         self.uavs: list[Any] = [None] * (1 + slots)
         self.state = torch.zeros(1 + slots, STATE_DIM)
         self.spawned = 0
+        self.noise = np.random.default_rng([seed, 33])  # the drift estimates' noise, as fly_highfi draws it
 
     def place(self, slot: int, state: torch.Tensor) -> None:
         from fwflock.highfi.uav import X8
@@ -108,6 +113,14 @@ class JSBSimSquad:
 
     def states(self) -> torch.Tensor:
         return self.state.clone()
+
+    def drift(self) -> torch.Tensor:
+        """``[1+slots, 2]`` each present X8's drift as its autopilot reports it, with
+        ``HighFiConfig.drift_noise`` (the shield's ground tracks); 0 for empty slots."""
+        out = self.noise.normal(0.0, self.highfi.drift_noise, (len(self.uavs), 2))
+        for i, u in enumerate(self.uavs):
+            out[i] = (0.0, 0.0) if u is None else np.add(u.drift(), out[i])
+        return torch.tensor(out, dtype=torch.float32)
 
 
 class LiveFlight:
@@ -281,7 +294,8 @@ class LiveFlight:
         acts = decide_each(self.actor, obs, self.high)  # decentralized: one follower at a time
         self.shielded = []
         if self.shield is not None:  # each row uses only that follower's own observation
-            acts, over = self.shield(obs, acts, age)
+            drift = relative_drift(self.squad.drift()[None, 1:], now[None, 1:, PSI])
+            acts, over = self.shield(obs, acts, age, drift)
             self.shielded = over[0].nonzero().flatten().tolist()
             self.shield_steps += len(self.shielded)
         self.follower_steps += self.n_followers

@@ -25,7 +25,7 @@ from fwflock.mdp.env import FlockEnv
 from fwflock.mdp.observation import observe
 from fwflock.mdp.reward import compute_reward
 from fwflock.safety.links import Links
-from fwflock.safety.shield import Shield
+from fwflock.safety.shield import Shield, relative_drift
 from fwflock.sim.kinematics import action_bounds, action_to_setpoint
 
 Actor = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
@@ -111,6 +111,7 @@ def fly_highfi(
     active = torch.ones(1, n, dtype=torch.bool)
     states, alts, shielded = [], [], []
     guard = Shield.build(sim, shield) if shield is not None else None
+    noise = np.random.default_rng([seed, 33])  # the drift estimates' own stream: flights stay as they were
     radio = Links(links, seed=seed) if links is not None and not links.perfect else None
 
     def read() -> torch.Tensor:
@@ -135,7 +136,11 @@ def fly_highfi(
             obs = radio.observe_squad(now, shown, active[0], sim, flown_sp)
         acts = decide_each(actor, obs, high)  # each follower decides alone, from its own view
         if guard is not None:  # each row uses only that follower's own observation
-            acts, over = guard(obs, acts, None if radio is None else radio.others_age())
+            drift = None
+            if guard.cfg.ground:  # each follower's drift as its autopilot reports it, with noise
+                est = np.array([u.drift() for u in uavs[1:]]) + noise.normal(0.0, cfg.drift_noise, (n, 2))
+                drift = relative_drift(torch.tensor(est[None], dtype=torch.float32), now[None, 1:, 2])
+            acts, over = guard(obs, acts, None if radio is None else radio.others_age(), drift)
             shielded.append(over[0].numpy())
         for i in range(n):
             phi_d, v_d = action_to_setpoint(now[1 + i], acts[0, i], sim).tolist()

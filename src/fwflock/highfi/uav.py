@@ -173,6 +173,15 @@ class X8:
         psi = (psi + math.pi) % (2 * math.pi) - math.pi
         return x, y, psi, f["attitude/phi-rad"], f["velocities/vt-fps"] * FT
 
+    def drift(self) -> tuple[float, float]:
+        """(x, y) [m/s] in fwflock's frame: the ground velocity the aircraft reports less its true
+        airspeed along its heading, the wind it flies in as its autopilot would estimate it (sideslip
+        included)."""
+        f = self.fdm
+        psi, v = -f["attitude/psi-rad"], f["velocities/vt-fps"] * FT
+        vx, vy = f["velocities/v-north-fps"] * FT, -f["velocities/v-east-fps"] * FT
+        return vx - v * math.cos(psi), vy - v * math.sin(psi)
+
     @property
     def altitude(self) -> float:
         return self.fdm["position/h-sl-ft"] * FT

@@ -76,13 +76,14 @@ from fwflock.mavlink.link import (
     Channel,
     VehicleLink,
     VehicleSpec,
+    drift,
     local_state,
     open_links,
 )
 from fwflock.mdp.observation import Observation, observe
 from fwflock.safety.links import MAX_RECKONING
-from fwflock.safety.shield import Shield
-from fwflock.sim.kinematics import FixedWingKinematics, action_bounds, action_to_setpoint
+from fwflock.safety.shield import Shield, relative_drift
+from fwflock.sim.kinematics import PSI, FixedWingKinematics, action_bounds, action_to_setpoint
 
 
 @dataclass(frozen=True)
@@ -441,10 +442,11 @@ class Companion:
             others = [j for j in range(len(self.fleet)) if j != slot and live[j]]
             view = torch.stack([rows[slot]] + [self._reckon(rows[j], ages[j]) for j in others])
             age = [round(min(ages[j], MAX_RECKONING) / self.sim.dt) for j in others]
-            views.append((slot, link, view, age))
+            wind = [drift(self.fleet[j].t) for j in (slot, *others)]  # for the shield's ground tracks
+            views.append((slot, link, view, age, wind))
         if not views:
             return []
-        followers = torch.stack([v for _, _, v, _ in views])  # [B, 1+J, 6]: the same J for every flown follower
+        followers = torch.stack([v for _, _, v, _, _ in views])  # [B, 1+J, 6]: the same J for every flown follower
         b, n = followers.shape[:2]
         active = torch.ones(b, n, dtype=torch.bool)
         obs = observe(leader[None].expand(b, 6), setpoint[None].expand(b, 2), followers, active)
@@ -455,10 +457,11 @@ class Companion:
         over = torch.zeros(b, n, dtype=torch.bool)
         if self.guard is not None and n > 1:  # with no other follower in view there is nothing to keep apart
             age = torch.zeros(b, n, n - 1)
-            age[:, 0] = torch.tensor([a for _, _, _, a in views], dtype=age.dtype).reshape(b, n - 1)
-            acts, over = self.guard(obs, acts, age)
+            age[:, 0] = torch.tensor([a for _, _, _, a, _ in views], dtype=age.dtype).reshape(b, n - 1)
+            wind = torch.tensor([w for *_, w in views], dtype=followers.dtype)  # [B, 1+J, 2]
+            acts, over = self.guard(obs, acts, age, relative_drift(wind, followers[..., PSI]))
         out = []
-        for k, (slot, link, view, _) in enumerate(views):
+        for k, (slot, link, view, *_) in enumerate(views):
             phi_d, v_d = action_to_setpoint(view[0], acts[k, 0], self.sim).tolist()  # eqs. (4)-(5)
             latency = None
             if link.t.mode == GUIDED:

@@ -107,6 +107,13 @@ def local_state(frame: LocalFrame, t: Telemetry) -> torch.Tensor:
     return torch.tensor([x, y, psi, t.roll, t.airspeed, 0.0])
 
 
+def drift(t: Telemetry) -> tuple[float, float]:
+    """(x, y) [m/s] in fwflock's frame: the ground velocity ``t`` reports (GLOBAL_POSITION_INT) less
+    its airspeed along its heading, the wind the vehicle flies in (``t.ready()``)."""
+    psi = -t.yaw
+    return t.vn - t.airspeed * math.cos(psi), -t.ve - t.airspeed * math.sin(psi)
+
+
 def _finite(*values: float) -> bool:
     return all(isinstance(v, int | float) and math.isfinite(v) for v in values)
 

@@ -19,6 +19,13 @@ With imperfect links (:mod:`fwflock.safety.links`) each other follower's state h
 of it takes ``stale_margin`` off that follower's predicted distance, and with ``stale_levels`` > 1
 the prediction also flies it with each of a grid of setpoint changes it may have made since.
 
+With each follower's drift (its ground velocity less its air velocity, the wind it flies in) from
+the caller and ``ShieldConfig.ground`` (default on), the prediction flies ground tracks: each other
+follower also moves by its drift less the ego's (:func:`relative_drift`), held over the horizon, and
+a sample t seconds ahead must keep ``margin + drift_error * t``. A wind common to the squad cancels
+in the difference, so in steady wind the prediction is eq. (1)'s; the turbulence each UAV meets on
+its own does not.
+
 With ``ShieldConfig.react`` (default ``fallback``) the manoeuvre is chosen against the others'
 coming action too, which no link carries: each other follower also flies each of 3 x 3 setpoint
 changes of up to one action, the closest counts, and "keeps ``margin``" and "the widest predicted
@@ -42,7 +49,7 @@ import torch
 from torch import Tensor
 
 from fwflock.config import ShieldConfig, SimConfig
-from fwflock.mdp.observation import Observation
+from fwflock.mdp.observation import Observation, select_others
 from fwflock.sim.kinematics import FixedWingKinematics, action_bounds, stack_features
 
 Controller = Callable[[Observation], Tensor]
@@ -61,6 +68,16 @@ def _others(obs: Observation, sim: SimConfig) -> Tensor:
     ox, oy, opsi, ophi, ov = obs.s_o.unbind(-1)
     ov = torch.where(obs.s_o_mask, ov, torch.full_like(ov, sim.v_min))  # padded rows: finite
     return stack_features((ox, oy, opsi, ophi, ov, torch.zeros_like(ox)))
+
+
+def relative_drift(drift: Tensor, psi: Tensor) -> Tensor:
+    """``[B, N, N-1, 2]`` each other follower's drift less the ego's, in the ego's frame and the s^o
+    layout (eq. 3), from every follower's drift ``drift [B, N, 2]`` (x, y) [m/s] and heading
+    ``psi [B, N]`` [rad], both in the world frame."""
+    dx = select_others(drift[..., 0]) - drift[..., 0, None]  # [B, N, N-1]
+    dy = select_others(drift[..., 1]) - drift[..., 1, None]
+    c, s = torch.cos(psi)[..., None], torch.sin(psi)[..., None]
+    return torch.stack((c * dx + s * dy, -s * dx + c * dy), -1)  # rotated as eq. (3) rotates positions
 
 
 class Shield:
@@ -135,14 +152,26 @@ class Shield:
         return self._roll_out(start.contiguous(), setpoint)
 
     def closest_approach(
-        self, obs: Observation, actions: Tensor, age: Tensor | None = None, react: bool = False
+        self,
+        obs: Observation,
+        actions: Tensor,
+        age: Tensor | None = None,
+        react: bool = False,
+        drift: Tensor | None = None,
     ) -> Tensor:
         """``[B, N, K]`` predicted closest approach [m] of each follower to any other follower for
         each of ``K`` candidate actions ``actions [B, N, K, 2]``; +inf with no other follower.
         :meth:`separation` gives it to each other follower."""
-        return self.separation(obs, actions, age, react).amin(-1)
+        return self.separation(obs, actions, age, react, drift).amin(-1)
 
-    def separation(self, obs: Observation, actions: Tensor, age: Tensor | None = None, react: bool = False) -> Tensor:
+    def separation(
+        self,
+        obs: Observation,
+        actions: Tensor,
+        age: Tensor | None = None,
+        react: bool = False,
+        drift: Tensor | None = None,
+    ) -> Tensor:
         """``[B, N, K, J]`` predicted closest approach [m] of each follower to each other follower
         (in the s^o layout, eq. 3) for each of ``K`` candidate actions ``actions [B, N, K, 2]``;
         +inf for padded rows.
@@ -151,11 +180,20 @@ class Shield:
         takes ``stale_margin`` off that follower's distance, and widens its hypotheses: it flies
         each of ``stale_levels`` x ``stale_levels`` setpoint changes of up to ``age`` actions, and
         the closest counts. ``react``: each other follower may also change its setpoints by up to
-        one action in the coming step (``ShieldConfig.react``), with at least 3 x 3 hypotheses."""
-        return self._separation(_own(obs), _others(obs, self.sim), obs.s_o_mask, actions, age, react)
+        one action in the coming step (``ShieldConfig.react``), with at least 3 x 3 hypotheses.
+        ``drift [B, N, N-1, 2]``: each other follower's drift less the ego's, in the ego's frame
+        (:func:`relative_drift`), used with ``ShieldConfig.ground``."""
+        return self._separation(_own(obs), _others(obs, self.sim), obs.s_o_mask, actions, age, react, drift)
 
     def _separation(
-        self, own: Tensor, others: Tensor, mask: Tensor, actions: Tensor, age: Tensor | None, react: bool
+        self,
+        own: Tensor,
+        others: Tensor,
+        mask: Tensor,
+        actions: Tensor,
+        age: Tensor | None,
+        react: bool,
+        drift: Tensor | None = None,
     ) -> Tensor:
         """:meth:`separation` of ``own [B, N, 6]`` from ``others [B, N, J, 6]`` where ``mask [B, N, J]``,
         all in one frame."""
@@ -179,22 +217,32 @@ class Shield:
             self._ego_start(own, actions), (others.expand(*o_phi.shape, 6), torch.stack((o_phi, o_v), -1))
         )
         other_path = other_path.permute(0, 2, 3, 1, 4, 5)  # [S, B, N, H, J, 2]
+        ground = drift is not None and cfg.ground
+        if ground:  # ground tracks: the other's drift less the ego's, held, moves it by t * drift
+            t = cfg.resolution * torch.arange(1, self.samples + 1, dtype=dt)  # [S] seconds ahead
+            other_path = other_path + t[:, None, None, None, None, None] * drift.to(dt)[None, :, :, None]
         d = torch.linalg.vector_norm(ego_path[:, :, :, :, None, None] - other_path[:, :, :, None], dim=-1)
+        if ground and cfg.drift_error > 0:  # the drift's error over t seconds: margin + drift_error * t
+            d = d - (cfg.drift_error * t)[:, None, None, None, None, None]
         if age is not None:  # d: [S, B, N, K, H, J]
             d = d - (cfg.stale_margin * age.to(dt))[None, :, :, None, None, :]
         d = d.masked_fill(~mask[None, :, :, None, None, :], math.inf)
         return d.amin(dim=(0, 4)).to(dt)
 
-    def __call__(self, obs: Observation, actions: Tensor, age: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    def __call__(
+        self, obs: Observation, actions: Tensor, age: Tensor | None = None, drift: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
         """The actions to fly ``[B, N, 2]`` and which followers the shield overrode ``[B, N]``.
 
         ``age [B, N, J]``: steps since each other follower's state was measured (from
-        :meth:`fwflock.safety.links.Links.others_age`); see :meth:`closest_approach`.
+        :meth:`fwflock.safety.links.Links.others_age`); ``drift [B, N, J, 2]``: each other
+        follower's drift less the ego's (:func:`relative_drift`); see :meth:`separation`.
         """
         m = self.cfg.margin
         act = obs.ego_mask & obs.s_o_mask.any(-1)
         react = self.cfg.react
-        intervene = act & (self.closest_approach(obs, actions[:, :, None], age, react == "always")[..., 0] < m)
+        policy = self.closest_approach(obs, actions[:, :, None], age, react == "always", drift)
+        intervene = act & (policy[..., 0] < m)
         self.decisions += int(obs.ego_mask.sum())
         out = actions.clone()
         if intervene.any():  # the candidates, only for the followers that need them
@@ -204,7 +252,8 @@ class Shield:
             grid = self.grid.to(a.dtype)
             cands = torch.cat((a[:, None], grid.expand(a.shape[0], -1, -1)), dim=1)  # [M, 1+K, 2]
             sub_age = None if age is None else age[b, i][:, None]
-            per_other = self.separation(sub, cands[:, None], sub_age, react != "off")[:, 0]  # [M, 1+K, J]
+            sub_drift = None if drift is None else drift[b, i][:, None]
+            per_other = self.separation(sub, cands[:, None], sub_age, react != "off", sub_drift)[:, 0]  # [M, 1+K, J]
             score = self._score(sub, cands, per_other, sub_age, i, actions.shape[1])
             out[b, i] = cands[torch.arange(a.shape[0]), score.argmax(-1)]
             self.interventions += int(b.numel())
@@ -256,4 +305,4 @@ class Shield:
         return torch.stack(self.record).cpu().numpy()
 
 
-__all__ = ["Shield"]
+__all__ = ["Shield", "relative_drift"]

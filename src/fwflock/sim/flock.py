@@ -170,6 +170,9 @@ class Flock:
         """``[B, 2]`` each flock's steady wind (east, north) [m/s] for this episode (ScenarioConfig.wind_max)."""
         self.gust = torch.zeros(b, 1 + n, 2, device=self.device, dtype=self.dtype)
         """``[B, 1+N, 2]`` each UAV's gust (east, north) [m/s] of the coming step (ScenarioConfig.gust_sigma)."""
+        self.flown_wind = torch.zeros(b, 1 + n, 2, device=self.device, dtype=self.dtype)
+        """``[B, 1+N, 2]`` the wind (steady plus gust) each UAV flew in over the last step [m/s]: its
+        drift, as an autopilot would estimate it (the separation shield's ground tracks)."""
         self.dyn = self._nominal_dynamics() if self.scenario_cfg.dynamics_randomization else None
         """``[B, 1, 4]`` each flock's model parameters for this episode (tau_roll, tau_speed,
         tau_speed_down, turn_rate_factor) under ``dynamics_randomization``; None: SimConfig's."""
@@ -286,6 +289,7 @@ class Flock:
         self.wind = torch.where(mask[:, None], wind, self.wind)
         g = torch.randn(self.gust.shape, generator=self.generator, device=dev, dtype=self.dtype) * sc.gust_sigma
         self.gust = torch.where(mask[:, None, None], g, self.gust)
+        self.flown_wind = torch.where(mask[:, None, None], self.wind[:, None, :] + g, self.flown_wind)
 
     def set_wind(self, wind: Tensor) -> None:
         """Set every flock's steady wind ``[B, 2]`` or ``[2]`` (east, north) [m/s] by hand, e.g. to test
@@ -298,6 +302,7 @@ class Flock:
         gust, which then moves on as an Ornstein-Uhlenbeck process (exact discretization over dt)."""
         sc = self.scenario_cfg
         out = self.wind[:, None, :] + self.gust
+        self.flown_wind = out
         if sc.gust_sigma > 0:
             a = math.exp(-self.sim_cfg.dt / sc.gust_tau)
             noise = torch.randn(self.gust.shape, generator=self.generator, device=self.device, dtype=self.dtype)
