@@ -64,7 +64,8 @@ def fly_loop(args, seed: int, wind: float, out: Path) -> dict:
         raise SystemExit(f"fwflock sitl failed: {sitl.stderr.read()}")
     follow = subprocess.run(
         [*fw, "follow", "--swarm", str(out / "sitl" / "swarm.toml"), "--checkpoint", args.checkpoint,
-         "--end-timeout", "5", "--out", str(out / "follow"), *(["--shield"] if args.shield else [])],
+         "--end-timeout", "5", "--out", str(out / "follow"), *(["--shield"] if args.shield else []),
+         *(["--no-shield-ground"] if args.shield_air else [])],
         capture_output=True, text=True,
     )  # fmt: skip
     _, err = sitl.communicate()
@@ -94,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=200.0)
     p.add_argument("--speedup", type=float, default=10.0)
     p.add_argument("--shield", action="store_true", help="the separation shield on, in both")
+    p.add_argument("--shield-air", action="store_true", help="with --shield: on air tracks (--no-shield-ground)")
     p.add_argument("--out", default="runs/bench_mavlink")
     args = p.parse_args(argv)
     out = Path(args.out)
@@ -108,13 +110,15 @@ def main(argv: list[str] | None = None) -> int:
             print(f"loop wind {w:g} seed {s}: {time.perf_counter() - t:.0f} s wall", file=sys.stderr, flush=True)
     hf = HighFiConfig(followers=args.followers, duration=args.duration, turbulence=args.turbulence)
     run_batch(args.checkpoint, out / "highfi", hf, args.seeds, args.winds, workers=2, log=lambda *a: None,
-              shield=ShieldConfig() if args.shield else None)  # fmt: skip
+              shield=ShieldConfig(ground=not args.shield_air) if args.shield else None)  # fmt: skip
     direct = {
         (float(f["highfi"]["wind_speed"]), int(f["seed"])): f
         for f in json.loads((out / "highfi" / "batch.json").read_text())["flights"]
     }
 
     name = args.checkpoint + (" + shield" if args.shield else "")
+    if args.shield and args.shield_air:
+        name += " on air tracks"
     lines = [
         f"# MAVLink loop vs direct JSBSim transfer: {name}, {args.followers} followers, {args.duration:g} s, "
         f"{args.turbulence} turbulence, --speedup {args.speedup:g}",

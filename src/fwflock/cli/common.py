@@ -148,6 +148,27 @@ def add_shield(p: argparse.ArgumentParser, links: bool = False, switch: bool = T
         add_links(p)
 
 
+def add_wind(p: argparse.ArgumentParser) -> None:
+    """``--wind`` and ``--gusts``: the kinematic model's wind (ScenarioConfig.wind_max, gust_sigma)."""
+    p.add_argument(
+        "--wind", type=float, default=0.0,
+        help="steady wind per flock, speed uniform in [0, WIND] m/s, direction uniform (default 0: the paper's calm)",
+    )  # fmt: skip
+    p.add_argument("--gusts", type=float, default=0.0, help="gusts per UAV and axis, s.d. [m/s] (gust_sigma)")
+
+
+def scenario_config(args: argparse.Namespace):
+    """The test flocks' ScenarioConfig with ``--wind`` and ``--gusts`` (validated)."""
+    from fwflock.config import ScenarioConfig
+
+    return ScenarioConfig(wind_max=args.wind, gust_sigma=args.gusts)
+
+
+def describe_wind(args: argparse.Namespace) -> str:
+    """``, wind up to W m/s, gusts S m/s`` for a table's heading, or nothing in calm air."""
+    return f", wind up to {args.wind:g} m/s, gusts {args.gusts:g} m/s" if args.wind or args.gusts else ""
+
+
 def add_links(p: argparse.ArgumentParser) -> None:
     p.add_argument("--delay", type=int, default=0, help="radio link delay [steps]")
     p.add_argument("--loss", type=float, default=0.0, help="radio packet loss probability [0, 1)")

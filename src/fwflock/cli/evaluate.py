@@ -14,13 +14,16 @@ from fwflock.cli.common import (
     add_intent,
     add_shield,
     add_source,
+    add_wind,
     cells_bar,
     check_grid,
     describe,
+    describe_wind,
     evaluation_args,
     leader_names,
     link_config,
     policy_source,
+    scenario_config,
     shield_config,
 )
 from fwflock.config import ConfigError
@@ -32,13 +35,14 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     leaders, path = evaluation_args(args)
     ctrl, sim, reward, what = policy_source(args)
-    shield, links = shield_config(args), link_config(args)
+    shield, links, scenario = shield_config(args), link_config(args), scenario_config(args)
     with cells_bar(len(leaders) * len(args.followers), args.no_progress) as bar:
         rows = evaluate_table(
             ctrl, args.followers, episodes=args.episodes, steps=args.steps, seed=args.seed, sim=sim, reward=reward,
-            leaders=leaders, shield=shield, links=links, on_cell=bar.update,
+            leaders=leaders, shield=shield, links=links, scenario=scenario, on_cell=bar.update,
         )  # fmt: skip
     extras = (", shielded" if shield else "") + ("" if links.perfect else f", links {describe(links)}")
+    extras += describe_wind(args)
     print(f"# {what}{extras}; seed {args.seed}; deterministic actions; mean ± std over episodes")
     print(format_table(rows))
     if path is not None:
@@ -48,6 +52,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             "seed": args.seed,
             "shield": dataclasses.asdict(shield) if shield else None,
             "links": dataclasses.asdict(links),
+            "wind": {"wind_max": args.wind, "gust_sigma": args.gusts},
             "results": rows,
         }
         path.write_text(json.dumps(doc, indent=2))
@@ -84,7 +89,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from fwflock.eval.rule import rule_controller
 
     leaders, path = evaluation_args(args)
-    shield, links = shield_config(args), link_config(args)
+    shield, links, scenario = shield_config(args), link_config(args), scenario_config(args)
     methods = _methods(args.checkpoint or ["rule", *sorted(p.stem for p in SHIPPED.glob("*.safetensors"))])
     sources = {}
     for name, files in methods.items():  # load every policy first, so that a bad one fails before any work
@@ -100,11 +105,12 @@ def _cmd_compare(args: argparse.Namespace) -> int:
             bar.set_description(name)
             per_file[name, file] = evaluate_table(
                 ctrl, args.followers, episodes=args.episodes, steps=args.steps, seed=args.seed, sim=sim,
-                reward=reward, leaders=leaders, shield=shield, links=links, on_cell=bar.update,
+                reward=reward, leaders=leaders, shield=shield, links=links, scenario=scenario, on_cell=bar.update,
                 per_episode=len(methods[name]) > 1,
             )  # fmt: skip
     results = {name: _pooled([per_file[name, f] for f in files]) for name, files in methods.items()}
     extras = (", shielded" if shield else "") + ("" if links.perfect else f", links {describe(links)}")
+    extras += describe_wind(args)
     seeded = [name for name, files in methods.items() if len(files) > 1]
     print(
         f"# {args.episodes} flocks per (leader, n), {args.steps} steps, seed {args.seed}{extras}; deterministic "
@@ -123,7 +129,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         print(_seed_table(results, seeded))
     if path is not None:
         doc = {
-            "seed": args.seed, "episodes": args.episodes, "steps": args.steps, "results": results,
+            "seed": args.seed, "episodes": args.episodes, "steps": args.steps,
+            "wind": {"wind_max": args.wind, "gust_sigma": args.gusts}, "results": results,
             "per_seed": {name: {f: per_file[name, f] for f in methods[name]} for name in seeded},
         }  # fmt: skip
         path.write_text(json.dumps(doc, indent=2))
@@ -208,6 +215,7 @@ def add_evaluate(sub: argparse._SubParsersAction) -> None:
         "random straight_speed gentle s_turns racetrack orbit jsbsim",
     )
     ev.add_argument("--json", help="write the results here")
+    add_wind(ev)
     add_shield(ev, links=True)
     ev.add_argument("--threads", type=checks.THREADS, default=1, help="torch threads")
     ev.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -231,6 +239,7 @@ def add_compare(sub: argparse._SubParsersAction) -> None:
     cp.add_argument("--steps", type=int, default=180, help="steps per episode")
     cp.add_argument("--seed", type=checks.seed, default=0, help="seed of the test flocks (the same for every policy)")
     cp.add_argument("--json", help="write every metric here")
+    add_wind(cp)
     add_shield(cp, links=True)
     cp.add_argument("--threads", type=checks.THREADS, default=1, help="torch threads")
     cp.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -233,18 +233,21 @@ def evaluate_table(
     *,
     shield: ShieldConfig | None = None,
     links: LinkConfig | None = None,
+    scenario: ScenarioConfig | None = None,
     on_cell: Callable[[], object] | None = None,
     per_episode: bool = False,
 ) -> list[dict[str, Any]]:
-    """:func:`evaluate_policy` for each leader and each n: the ``results`` rows of ``fwflock evaluate``.
+    """:func:`evaluate_policy` for each leader and each n: the ``results`` rows of ``fwflock evaluate``
+    (``scenario``: the test flocks' settings, e.g. their wind; each leader overrides its leader).
     ``on_cell`` is called after each (leader, n), for a progress bar. ``per_episode`` adds each row's
     per-flock values of every metric (``row["per_episode"][metric]``, a list), for intervals over seeds."""
     rows = []
     for name in leaders:
         for n in followers:
             res = evaluate_policy(
-                policy, n, episodes, steps, seed, sim, reward, leader=name, shield=shield, links=links
-            )
+                policy, n, episodes, steps, seed, sim, reward,
+                scenario=scenario, leader=name, shield=shield, links=links,
+            )  # fmt: skip
             rows.append({"leader": name, "followers": n, "episodes": episodes, "steps": steps, **summarize(res)})
             if per_episode:
                 rows[-1]["per_episode"] = {m: getattr(res, m).tolist() for m in METRICS}
