@@ -493,7 +493,8 @@ def test_the_station_can_fly_behind_the_shield():
     f.step()
     assert f.shielded == f.ids() and f.summary()["shield_rate"] == 1.0
     pytest.importorskip("jsbsim", reason="needs JSBSim: pip install 'fwflock[highfi]'")
-    f = LiveFlight("rule", GcsConfig(followers=4, backend="jsbsim"), seed=0, shield=ShieldConfig(margin=100.0, horizon=1.0))
+    jsbsim = GcsConfig(followers=4, backend="jsbsim")
+    f = LiveFlight("rule", jsbsim, seed=0, shield=ShieldConfig(margin=100.0, horizon=1.0))
     f.step()  # in JSBSim the shield's ground tracks take each X8's drift
     assert f.shielded == f.ids() and f.squad.drift().shape == (f.squad.state.shape[0], 2)
 

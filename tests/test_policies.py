@@ -40,3 +40,21 @@ def test_shipped_policy_beats_any_constant_action_and_rarely_collides(name, best
     assert reward > best_constant + 150 and reward > -35, f"{name}: {reward:.1f} (best constant {best_constant:.1f})"
     assert coll < 0.1, f"{name}: collision rate {coll:.3f} %"
     assert float(res.mean_rho.mean()) < 110, name
+
+
+def test_the_shipped_files_give_their_committed_table_ii_digits():
+    """The shipped files predate wind (their scenario has no wind_max or gust_sigma): they load with
+    today's configs and fly Table II's n = 4 row exactly as committed in
+    experiments/results/semp_robust/compare_table2.json (200 flocks of 180 steps, seed 10000)."""
+    import json
+    from pathlib import Path
+
+    doc = json.loads((Path(__file__).parents[1] / "experiments/results/semp_robust/compare_table2.json").read_text())
+    for name in sorted(p.stem for p in SHIPPED.glob("*.safetensors")):
+        pol = load_policy(name)
+        assert "wind_max" not in json.dumps(pol.info), name
+        (row,) = [r for r in doc["results"][name] if r["followers"] == 4]
+        got = evaluate_policy(pol.actor, 4, row["episodes"], row["steps"], doc["seed"], pol.sim, pol.reward)
+        # Table II prints two decimals
+        assert float(got.reward.mean()) == pytest.approx(row["reward_mean"], abs=1e-3), name
+        assert float(got.collision_rate.mean()) == pytest.approx(row["collision_rate_mean"], abs=1e-9), name
