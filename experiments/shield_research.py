@@ -24,6 +24,10 @@ Every ``fwflock`` command that takes ``--shield`` flies them through this script
   default doubts age + 1).
 - ``--manoeuvre right``: a right turn (roll action +a_r) whenever one keeps the margin, as in the
   rules of the air.
+
+Their own predictions (tiered's "if the others hold", the agreed plans) fly air tracks, eq. (1)
+alone; the base shield's ground tracks (``ShieldConfig.ground``) reach only the separations it
+computes itself. They were measured on the kinematic model in calm air, where the two are the same.
 """
 
 from __future__ import annotations
