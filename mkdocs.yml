@@ -62,6 +62,7 @@ nav:
           - Time to quality: research/time-to-quality.md
           - CNNMP: research/shipped-cnnmp.md
           - LSTM and SA: research/shipped-lstm-sa.md
+          - In the kinematic model's wind: research/kinematic-wind.md
       - JSBSim:
           - The X8's autopilot and fit: research/jsbsim-autopilot.md
           - Every shipped policy: research/jsbsim-transfer.md
