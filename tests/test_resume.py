@@ -71,6 +71,21 @@ def test_killed_run_resumes_bitwise(tmp_path, reference, sig):
     _same_run(reference, out)
 
 
+def test_a_resume_may_start_keeping_snapshots_and_learns_the_same(tmp_path, reference):
+    """--snapshot-every on a resume changes which actors the run keeps from then on, not what it learns."""
+    out = tmp_path / "run"
+    p = _train(out)
+    _wait_for(out / "checkpoint.safetensors")
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=120)
+    assert main(["train", "--resume", str(out), "--snapshot-every", "6", "--no-progress"]) == 0
+    _same_run(reference, out)
+    kept = sorted(f.name for f in (out / "semp__seed1" / "snapshots").glob("*.safetensors"))
+    assert kept and kept[-1] == "actor_ep000036.safetensors"
+    assert all(int(f[len("actor_ep") : -len(".safetensors")]) % 6 == 0 for f in kept)
+    assert main(["train", "--resume", str(out), "--snapshot-every", "-1", "--no-progress"]) == 2
+
+
 @pytest.mark.slow
 def test_killed_compiled_run_resumes_bitwise(tmp_path):
     """The same with the fused engine (--compile): each process compiles its graphs again."""

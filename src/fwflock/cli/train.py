@@ -47,9 +47,11 @@ def _cmd_train(args: argparse.Namespace) -> int:
             if given:
                 raise ConfigError(
                     f"--resume rebuilds the run from its config.json; drop {', '.join(given)} "
-                    "(only --episodes may change, to extend it)"
+                    "(only --episodes, to extend it, and --snapshot-every may change)"
                 )
-            trainer = Trainer.resume(args.resume, progress=not args.no_progress, episodes=args.episodes)
+            trainer = Trainer.resume(
+                args.resume, progress=not args.no_progress, episodes=args.episodes, snapshot_every=args.snapshot_every
+            )
             out = Path(args.resume)
         else:
             if args.out is None:
@@ -61,6 +63,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
             t_over, n_over, e_over = split_settings(parse_set(args.set))
             if args.episodes is not None:
                 t_over["episodes"] = args.episodes
+            if args.snapshot_every is not None:
+                t_over["snapshot_every"] = args.snapshot_every
             if args.compile:
                 t_over["compile"] = True
             train = dataclasses.replace(chosen.train, **t_over)
@@ -131,6 +135,11 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     train.add_argument("--episodes", type=int, help="override the preset's number of episodes M")
     train.add_argument("--out", help="run folder (config, checkpoint, logs, weights)")
     train.add_argument("--resume", metavar="RUN_DIR", help="continue the run in RUN_DIR from its checkpoint")
+    train.add_argument(
+        "--snapshot-every", type=int, metavar="K",
+        help="keep the actor every K episodes in RUN/snapshots/ (TrainConfig.snapshot_every); with --resume, "
+        "from now on",
+    )  # fmt: skip
     train.add_argument("--device", type=checks.device, default="cpu", help="torch device (cpu, cuda)")
     train.add_argument("--compile", action="store_true", help="fused, compiled engine (3x faster)")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -72,8 +72,11 @@ class Trainer:
         return trainer
 
     @classmethod
-    def resume(cls, out: str | Path, progress: bool = True, episodes: int | None = None) -> Trainer:
-        """Rebuild the run in ``out`` and load its checkpoint; ``episodes`` extends it.
+    def resume(
+        cls, out: str | Path, progress: bool = True, episodes: int | None = None, snapshot_every: int | None = None
+    ) -> Trainer:
+        """Rebuild the run in ``out`` and load its checkpoint; ``episodes`` extends it, and
+        ``snapshot_every`` changes which actors it keeps from now on (neither changes what it learns).
 
         A resume continues the run, never starts it over: a run with progress on disk (weights or
         logged episodes) but no readable checkpoint is refused, unless the previous checkpoint
@@ -90,6 +93,8 @@ class Trainer:
             raise CheckpointError(f"{cfg_path} is not a valid fwflock run config: {e}") from e
         if episodes is not None:
             settings.train = dataclasses.replace(settings.train, episodes=episodes)
+        if snapshot_every is not None:
+            settings.train = dataclasses.replace(settings.train, snapshot_every=snapshot_every)
         ck = out / CHECKPOINT
         state, source, damaged = None, None, None
         for path in (ck, previous(ck)):
@@ -173,8 +178,8 @@ class Trainer:
             raise CheckpointError(f"checkpoint {path} has format {meta.get('format')}, expected {FORMAT_VERSION}")
         if meta.get("runs") != runs:
             raise CheckpointError(f"checkpoint {path} holds runs {meta.get('runs')}, but config.json describes {runs}")
-        if "settings" in meta and meta["settings"] != _resumable(self.st):
-            key = _first_difference(meta["settings"], _resumable(self.st))
+        if "settings" in meta and _comparable(meta["settings"]) != _resumable(self.st):
+            key = _first_difference(_comparable(meta["settings"]), _resumable(self.st))
             raise CheckpointError(
                 f"config.json differs from the run's checkpoint {path.name} in {key}: refusing to resume"
             )
@@ -300,10 +305,20 @@ def metrics_digest(folder: Path, episode: int) -> str:
     return hashlib.blake2b(b"".join(kept), digest_size=16).hexdigest()
 
 
+RESUME_MAY_CHANGE = ("episodes", "snapshot_every")
+"""The TrainConfig fields a resume may change: how long the run goes on and which actors it keeps."""
+
+
 def _resumable(st: Settings) -> dict:
-    """The settings a resume must find unchanged: all but the episodes and the torch version (as JSON)."""
-    doc = json.loads(json.dumps(st.to_json()))
-    doc.get("train", {}).pop("episodes", None)
+    """The settings a resume must find unchanged (as JSON): :func:`_comparable` of ``st``."""
+    return _comparable(st.to_json())
+
+
+def _comparable(doc: dict) -> dict:
+    """A run's settings as JSON without :data:`RESUME_MAY_CHANGE` and the torch version."""
+    doc = json.loads(json.dumps(doc))
+    for key in RESUME_MAY_CHANGE:
+        doc.get("train", {}).pop(key, None)
     doc.pop("torch", None)  # a newer torch may resume a run
     return doc
 
