@@ -22,17 +22,21 @@ from pathlib import Path
 from fwflock.config import ConfigError, HighFiConfig, ShieldConfig
 from fwflock.highfi.run import run_batch
 
+CONTROLLERS = ("policy", "shield", "air", "rule")
 
-def controllers(checkpoint: str) -> list[tuple[str, str, str, ShieldConfig | None]]:
-    """(name, folder, checkpoint, shield) of each controller compared: the policy alone, behind the
-    default shield (ground tracks from each follower's drift), behind the shield on air tracks
-    (eq. 1 alone, ``ground=False``), and the rule controller."""
-    return [
-        (checkpoint, checkpoint, checkpoint, None),
-        (f"{checkpoint} + shield", f"{checkpoint}_shield", checkpoint, ShieldConfig()),
-        (f"{checkpoint} + air-track shield", f"{checkpoint}_shield_air", checkpoint, ShieldConfig(ground=False)),
-        ("rule", "rule", "rule", None),
-    ]
+
+def controllers(checkpoint: str, which=CONTROLLERS) -> list[tuple[str, str, str, ShieldConfig | None]]:
+    """(name, folder, checkpoint, shield) of each controller compared, of ``which``: the policy alone
+    (``policy``), behind the default shield (``shield``: ground tracks from each follower's drift),
+    behind the shield on air tracks (``air``: eq. 1 alone, ``ground=False``), and the rule controller."""
+    name = Path(checkpoint).name
+    every = {
+        "policy": (checkpoint, name, checkpoint, None),
+        "shield": (f"{checkpoint} + shield", f"{name}_shield", checkpoint, ShieldConfig()),
+        "air": (f"{checkpoint} + air-track shield", f"{name}_shield_air", checkpoint, ShieldConfig(ground=False)),
+        "rule": ("rule", "rule", "rule", None),
+    }
+    return [every[w] for w in CONTROLLERS if w in which]
 
 
 def cell_rows(batch: dict) -> dict[tuple[str, float], dict]:
@@ -90,6 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--wind-ramp", type=float, default=0.0, help="HighFiConfig.wind_ramp [s]")
     p.add_argument("--duration", type=float, default=200.0, help="seconds per flight")
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=list(CONTROLLERS))
     p.add_argument("--out", required=True, help="a new folder: one batch per controller, and wind.md")
     args = p.parse_args(argv)
     out = Path(args.out)
@@ -100,8 +105,8 @@ def main(argv: list[str] | None = None) -> int:
         for level in args.turbulence:
             HighFiConfig(turbulence=level)
         results = {}
-        for name, folder, checkpoint, shield in controllers(args.checkpoint):
-            folder = out / Path(folder).name
+        for name, folder, checkpoint, shield in controllers(args.checkpoint, args.controllers):
+            folder = out / folder
             run_batch(
                 checkpoint, folder, cfg, seeds=args.seeds, winds=args.winds, workers=args.workers,
                 log=lambda *_: None, turbulences=args.turbulence, shield=shield, progress=True,

@@ -79,3 +79,5 @@ def test_wind_transfer_tables_every_cell_of_every_controller():
     text = wt.table({"semp": wt.cell_rows(a), "rule": wt.cell_rows(b)}, "# head")
     assert "| light | 8 | 1/2 < 2 m, closest 1.50 m, rho 75.0 m, reward -25.0 | 0/2 < 2 m" in text
     assert "| semp | 1 of 2 | 1.50 | 75.0 | -25.0 |" in text and "| rule | 0 of 2 | 4.00 | 61.0 | -11.0 |" in text
+    names = [(n, folder) for n, folder, _, _ in wt.controllers("runs/x/actor.safetensors", ("shield", "rule"))]
+    assert names == [("runs/x/actor.safetensors + shield", "actor.safetensors_shield"), ("rule", "rule")]
