@@ -48,6 +48,7 @@ class FakeVehicle:
         self.sysid, self.north, self.east, self.mode, self.mav_type = sysid, north, east, mode, mav_type
         self.silent = False
         self.nav_roll, self.aspd_error = 0.0, 0.0  # deg; cm/s, as ArduPlane sends it
+        self.drift_east = 0.0  # [m/s] of ground velocity east on top of its 15 m/s north: a crosswind
         self.heard = False
         self.corrupt = False  # every other GLOBAL_POSITION_INT with INT32_MAX latitude, ATTITUDE with NaN roll
         self.received: list = []
@@ -84,8 +85,9 @@ class FakeVehicle:
         lon = LON0 + self.east / (111_195.0 * math.cos(math.radians(LAT0)))
         bad = self.corrupt and k % 2 == 0
         mav.global_position_int_send(
-            boot, 2**31 - 1 if bad else int(lat * 1e7), int(lon * 1e7), 100_000, 100_000, 1500, 0, 0, 0
-        )
+            boot, 2**31 - 1 if bad else int(lat * 1e7), int(lon * 1e7), 100_000, 100_000, 1500,
+            round(self.drift_east * 100), 0, 0,
+        )  # fmt: skip
         mav.attitude_send(boot, math.nan if bad else 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         mav.vfr_hud_send(15.0, 15.0, 0, 50, 100.0, 0.0)
         mav.nav_controller_output_send(self.nav_roll, 0.0, 0, 0, 0, 0.0, self.aspd_error, 0.0)
@@ -516,3 +518,30 @@ def test_the_drift_is_the_ground_velocity_less_the_airspeed_along_the_heading():
     assert dx == pytest.approx(3.0) and dy == pytest.approx(0.0, abs=1e-9)
     t.vn, t.ve = 0.0, 10.0  # a 5 m/s head wind from the east: -y is east, so +5 in y
     assert drift(t) == pytest.approx((0.0, 5.0), abs=1e-9)
+
+
+@pytest.mark.parametrize("ground", [True, False])
+def test_the_shield_predicts_ground_tracks_from_the_vehicles_reported_velocity(tmp_path, squad, ground):
+    """Two followers 40 m apart on parallel air tracks (heading north at 15 m/s), the western one's
+    GPS 12 m/s faster east than its air track: on ground tracks they meet within the shield's 4 s,
+    on air tracks they stay 40 m apart."""
+    from fwflock.config import ShieldConfig
+
+    leader, west, east = squad(1), squad(2, north=-100.0, east=-20.0), squad(3, north=-100.0, east=20.0)
+    west.drift_east = 12.0
+    actor, sim, _, _ = follower_actor("rule")
+    specs = [VehicleSpec(leader.conn_string, "leader", name="leader")]
+    specs += [VehicleSpec(v.conn_string, "follower") for v in (west, east)]
+    cfg = FollowConfig(leader_timeout=0.5, self_timeout=0.5, end_timeout=1.0)
+    comp = Companion(specs, actor, sim, tmp_path / "out", ShieldConfig(ground=ground), cfg=cfg)
+    done = threading.Event()
+    thread = threading.Thread(target=lambda: comp.run(stop=done.is_set), daemon=True)
+    thread.start()
+    try:
+        assert wait(lambda: len(west.got("SET_ATTITUDE_TARGET")) >= 3 and len(east.got("SET_ATTITUDE_TARGET")) >= 3)
+    finally:
+        done.set()
+        thread.join(3)
+    rows = [r.split(",") for r in (tmp_path / "out" / "decisions.csv").read_text().splitlines()[1:]]
+    shielded = {int(r[2]) for r in rows if r[8] == "1"}  # slots 1 and 2 are the followers
+    assert shielded == ({1, 2} if ground else set())
