@@ -81,3 +81,15 @@ def test_wind_transfer_tables_every_cell_of_every_controller():
     assert "| semp | 1 of 2 | 1.50 | 75.0 | -25.0 |" in text and "| rule | 0 of 2 | 4.00 | 61.0 | -11.0 |" in text
     names = [(n, folder) for n, folder, _, _ in wt.controllers("runs/x/actor.safetensors", ("shield", "rule"))]
     assert names == [("runs/x/actor.safetensors + shield", "actor.safetensors_shield"), ("rule", "rule")]
+
+
+def test_turbulence_stats_measures_what_the_x8s_drift_does(capsys):
+    import pytest
+
+    pytest.importorskip("jsbsim")
+    ts = _script("turbulence_stats")
+    assert ts.main(["--uavs", "2", "--duration", "12", "--levels", "light", "moderate"]) == 0
+    rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith(("| light", "| moderate"))]
+    sd = [float(r.split("|")[2]) for r in rows]
+    assert len(rows) == 2 and 0 < sd[0] < sd[1]  # moderate turbulence moves the X8s more than light
+    assert ts.main(["--uavs", "1"]) == 2
