@@ -93,3 +93,20 @@ def test_turbulence_stats_measures_what_the_x8s_drift_does(capsys):
     sd = [float(r.split("|")[2]) for r in rows]
     assert len(rows) == 2 and 0 < sd[0] < sd[1]  # moderate turbulence moves the X8s more than light
     assert ts.main(["--uavs", "1"]) == 2
+
+
+def test_close_passes_reports_the_closest_pair_of_each_close_flight(tmp_path, capsys):
+    flight = tmp_path / "batch" / "f1"
+    flight.mkdir(parents=True)
+    rows = ["step,uav,role,active,x,y,psi,phi,v"]
+    for t in range(5):  # two followers closing head-on at 30 m/s: 100, 70, 40, 10, 20 m apart
+        gap = abs(100 - 30 * t)
+        rows += [f"{t},0,leader,1,0,0,0,0,15", f"{t},1,follower,1,{-gap / 2},50,0,0,15"]
+        rows.append(f"{t},2,follower,1,{gap / 2},50,3.14159,0,15")
+    (flight / "trajectory.csv").write_text("\n".join(rows) + "\n")
+    cp = _script("close_passes")
+    assert cp.main([str(tmp_path / "batch"), "--under", "15"]) == 0
+    out = capsys.readouterr().out
+    assert "## f1: UAVs 1 and 2, 10.00 m at step 3" in out and "| 3 | 10.00 | 30.0 |" in out
+    assert cp.main([str(tmp_path / "batch"), "--under", "5"]) == 0 and "## f1" not in capsys.readouterr().out
+    assert cp.main([str(tmp_path / "nothing")]) == 2
