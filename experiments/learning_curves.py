@@ -33,7 +33,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from fwflock.config import ConfigError, RewardConfig, SimConfig
+from fwflock.config import ConfigError, RewardConfig, ScenarioConfig, SimConfig
 from fwflock.eval.evaluate import METRICS, as_controller, evaluate_table
 from fwflock.eval.policy import load_policy
 from fwflock.eval.rule import rule_controller
@@ -64,6 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=180, help="steps per flock")
     ap.add_argument("--seed", type=int, default=20000, help="seed of the held-out flocks")
     ap.add_argument("--every", type=int, default=1, help="evaluate every k-th snapshot")
+    ap.add_argument("--wind", type=float, default=0.0, help="the held-out flocks' wind, up to [m/s] (wind_max)")
+    ap.add_argument("--gusts", type=float, default=0.0, help="their gusts, s.d. [m/s] (gust_sigma)")
     ap.add_argument("--out", required=True, help="output folder")
     ap.add_argument(
         "--reuse", action="store_true",
@@ -84,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
             if not sep:
                 raise ConfigError(f"--run expects LABEL=RUN_DIR (got {item!r})")
             runs.append((label, Path(path).expanduser(), snapshots(Path(path).expanduser(), args.every)))
+        scenario = ScenarioConfig(wind_max=args.wind, gust_sigma=args.gusts)
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
     except (ConfigError, OSError) as e:
@@ -98,9 +101,16 @@ def main(argv: list[str] | None = None) -> int:
         if (label, run, ep) in kept:
             rows.extend(kept[(label, run, ep)])
             return
-        rows.extend({"label": label, "run": run, "episode": ep, "seed": args.seed, **r} for r in make())
+        air = {"wind": args.wind, "gusts": args.gusts}
+        rows.extend({"label": label, "run": run, "episode": ep, "seed": args.seed, **air, **r} for r in make())
 
-    fly("rule", "rule", 0, lambda: evaluate_table(rule_controller(), *ev, SimConfig(), RewardConfig(), tuple(leaders)))
+    rule = rule_controller()
+    fly(
+        "rule",
+        "rule",
+        0,
+        lambda: evaluate_table(rule, *ev, SimConfig(), RewardConfig(), tuple(leaders), scenario=scenario),
+    )
     jobs = [(label, str(run), ep, path) for label, run, snaps in runs for ep, path in snaps]
     todo = [j for j in jobs if j[:3] not in kept]
     if args.reuse:
@@ -109,10 +119,10 @@ def main(argv: list[str] | None = None) -> int:
 
         def make(path=path):
             pol = load_policy(path)
-            return evaluate_table(as_controller(pol.actor), *ev, pol.sim, pol.reward, tuple(leaders))
+            return evaluate_table(as_controller(pol.actor), *ev, pol.sim, pol.reward, tuple(leaders), scenario=scenario)
 
         fly(label, run, ep, make)
-    keys = ["label", "run", "episode", "seed", "leader", "followers", "episodes", "steps"]
+    keys = ["label", "run", "episode", "seed", "wind", "gusts", "leader", "followers", "episodes", "steps"]
     keys += [f"{m}_{s}" for m in METRICS for s in ("mean", "var")]
     with open(out / "curves.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys)
@@ -135,6 +145,8 @@ def _reusable(path: Path, args: argparse.Namespace, cells: set) -> dict:
         for r in csv.DictReader(fh):
             if r.get("seed") != str(args.seed) or int(r["episodes"]) != args.episodes or int(r["steps"]) != args.steps:
                 continue
+            if float(r.get("wind") or 0) != args.wind or float(r.get("gusts") or 0) != args.gusts:
+                continue  # rows written before the wind existed flew calm air
             r = {k: (v if k in ("label", "run", "leader") else _number(v)) for k, v in r.items()}
             if (r["leader"], r["followers"]) in cells:
                 found[(r["label"], r["run"], r["episode"])].append(r)
@@ -167,7 +179,9 @@ def summary(rows: list[dict], leaders: list[str], args: argparse.Namespace) -> s
     paths = [ld for ld in leaders if ld != "random"]
     lines = [
         f"Held-out flocks: {args.episodes} per (leader, n), n = {' '.join(map(str, args.followers))}, "
-        f"{args.steps} steps, seed {args.seed}. Cells: mean over the label's runs (± s.d. over runs).",
+        f"{args.steps} steps, seed {args.seed}"
+        + (f", wind up to {args.wind:g} m/s, gusts {args.gusts:g} m/s" if args.wind or args.gusts else "")
+        + ". Cells: mean over the label's runs (± s.d. over runs).",
         "",
         "- *random*: reward per follower-step (eq. 9) behind the paper's random leader, mean over n;",
         "- *paths, worst vs rule*: over the suite's paths and n, the smallest (policy − rule controller) reward;",

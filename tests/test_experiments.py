@@ -36,6 +36,10 @@ def test_learning_curves_reuses_rows_flown_on_the_same_flocks_only(tmp_path, mon
         assert list(csv.DictReader(fh)) == first and not flown  # every snapshot reused, rows unchanged
     assert lc.main([*args, "--reuse", "--seed", "5"]) == 0
     assert len(flown) == 2  # other flocks: flown again
+    assert lc.main([*args, "--reuse", "--seed", "5", "--wind", "8", "--gusts", "1"]) == 0
+    assert len(flown) == 4  # the same flocks in wind: flown again
+    with open(out / "curves.csv", newline="") as fh:
+        assert {(r["wind"], r["gusts"]) for r in csv.DictReader(fh)} == {("8.0", "1.0")}
 
 
 def test_pair_bounds_order_the_joint_optimum_above_both_guarantees(capsys):
