@@ -26,7 +26,7 @@ from fwflock.mdp.observation import observe
 from fwflock.mdp.reward import compute_reward
 from fwflock.safety.links import Links
 from fwflock.safety.shield import Shield, relative_drift
-from fwflock.sim.kinematics import action_bounds, action_to_setpoint
+from fwflock.sim.kinematics import PSI, action_bounds, action_to_setpoint
 
 Actor = Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor]
 """``(s_e [1, 9], s_o [1, J, 5], mask [1, J]) -> action [1, 2]``: a PyTorch or ONNX actor."""
@@ -139,7 +139,7 @@ def fly_highfi(
             drift = None
             if guard.cfg.ground:  # each follower's drift as its autopilot reports it, with noise
                 est = np.array([u.drift() for u in uavs[1:]]) + noise.normal(0.0, cfg.drift_noise, (n, 2))
-                drift = relative_drift(torch.tensor(est[None], dtype=torch.float32), now[None, 1:, 2])
+                drift = relative_drift(torch.tensor(est[None], dtype=torch.float32), now[None, 1:, PSI])
             acts, over = guard(obs, acts, None if radio is None else radio.others_age(), drift)
             shielded.append(over[0].numpy())
         for i in range(n):
