@@ -294,7 +294,9 @@ class LiveFlight:
         acts = decide_each(self.actor, obs, self.high)  # decentralized: one follower at a time
         self.shielded = []
         if self.shield is not None:  # each row uses only that follower's own observation
-            drift = relative_drift(self.squad.drift()[None, 1:], now[None, 1:, PSI])
+            drift = None
+            if self.shield.cfg.ground:  # each follower's drift, as fly_highfi reads it only for ground tracks
+                drift = relative_drift(self.squad.drift()[None, 1:], now[None, 1:, PSI])
             acts, over = self.shield(obs, acts, age, drift)
             self.shielded = over[0].nonzero().flatten().tolist()
             self.shield_steps += len(self.shielded)
